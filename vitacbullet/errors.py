@@ -1,0 +1,19 @@
+"""User-facing errors.
+
+Anything a user can get wrong (a name, a path, a shape, a file) raises ``VitacError`` with a
+message that names the problem and the fix. The CLI prints it as one line, without a traceback.
+"""
+from __future__ import annotations
+
+from typing import Iterable
+
+
+class VitacError(Exception):
+    """An error caused by user input; its message says what is wrong and how to fix it."""
+
+
+def check_choice(what: str, value, allowed: Iterable) -> None:
+    """Raise a VitacError naming the allowed values when ``value`` is not one of them."""
+    allowed = list(allowed)
+    if value not in allowed:
+        raise VitacError(f"unknown {what} {value!r}; choose one of: {', '.join(map(str, allowed))}")

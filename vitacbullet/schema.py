@@ -1,0 +1,37 @@
+"""The one TensorDict key schema shared by envs, datasets and policies (see DESIGN.md).
+
+| key                                   | dtype, shape        |
+|---------------------------------------|---------------------|
+| ("pixels", cam)                       | uint8 H×W×3         |
+| ("tactile", pad)                      | uint8 h×w×3         |
+| ("tmc", pad)                          | float32 h×w         |
+| ("flow", pad, "cumulative"/"transient") | float32 h×w×2     |
+| "proprio"                             | float32 P           |
+| "action"                              | float32 A           |
+| ("privileged", ...)                   | ground truth, never a policy input |
+| ("stage", name)                       | bool                |
+"""
+CAMERAS = ("third", "wrist")
+PADS = ("left", "right")
+SENSOR_PRESETS = ("dense", "sparse")
+LIGHTING_MODES = ("none", "uniform", "nonuniform", "temporal")
+VARIATIONS = ("none", "object")
+
+CAMERA_HW = (128, 128)  # default RGB camera resolution (h, w)
+TACTILE_HW = (120, 160)  # default tactile image resolution (h, w)
+
+ARM_DOF = 6
+# proprio per arm: 6 joint positions, gripper opening, end-effector position (3) and quaternion xyzw (4)
+PROPRIO_PER_ARM = ARM_DOF + 1 + 7
+# action per arm: 6 absolute joint targets and a gripper command (target opening in m)
+ACTION_PER_ARM = ARM_DOF + 1
+
+TASKS = {
+    "tube_collection": "vitacbullet/TubeCollection-v0",
+    "lightbulb_insertion": "vitacbullet/LightbulbInsertion-v0",
+    "whiteboard_erasing": "vitacbullet/WhiteboardErasing-v0",
+    "pencil_sharpening": "vitacbullet/PencilSharpening-v0",
+}
+POLICIES = ("act", "act_t", "tactile_act", "vitacmotor", "dp", "policy_consensus")
+TACTILE_REPRS = ("raw", "cumulative", "tmc", "none")
+FUSIONS = ("mot", "concat", "cross_attn")
