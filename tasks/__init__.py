@@ -1,0 +1,34 @@
+"""Task registry: short CLI names -> task classes (one module per task)."""
+from __future__ import annotations
+
+import importlib
+
+from vitacbullet.errors import check_choice
+from vitacbullet.schema import TASKS
+
+# short name -> "module:Class" under vitacbullet.tasks
+TASK_CLASSES = {
+    "whiteboard_erasing": "whiteboard_erasing:WhiteboardErasing",
+    "tube_collection": "tube_collection:TubeCollection",
+    "lightbulb_insertion": "lightbulb_insertion:LightbulbInsertion",
+    "pencil_sharpening": "pencil_sharpening:PencilSharpening",
+}
+
+
+def available_tasks() -> list:
+    """Tasks whose module exists in this version."""
+    out = []
+    for name, target in TASK_CLASSES.items():
+        try:
+            importlib.import_module(f"vitacbullet.tasks.{target.split(':')[0]}")
+            out.append(name)
+        except ModuleNotFoundError:
+            pass
+    return out
+
+
+def make_task(name: str):
+    check_choice("task", name, list(TASKS))
+    check_choice("task (available in this version)", name, available_tasks())
+    mod, cls = TASK_CLASSES[name].split(":")
+    return getattr(importlib.import_module(f"vitacbullet.tasks.{mod}"), cls)()

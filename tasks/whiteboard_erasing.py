@@ -1,0 +1,210 @@
+"""Whiteboard erasing (paper §4.1): grasp an eraser, then wipe two ink regions on a board.
+
+Why touch matters here: the board's height and tilt vary by a few millimetres per episode, far below
+what the 128×128 cameras resolve, and an ink cell is removed only while the eraser passes over it
+with a normal force inside [F_MIN, F_MAX]. Above F_MAX the episode fails ("excessive force"). The
+board is the soft side of the contact (the eraser's felt): ~0.7 mm per newton.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from vitacbullet.tasks.base import Task
+from vitacbullet.tasks.expert_utils import Mover, down_quat
+
+F_MIN, F_MAX = 1.0, 6.0  # N, the erasing window
+BOARD_HALF = (0.12, 0.16, 0.01)
+BOARD_XY = (0.42, 0.03)
+BOARD_K, BOARD_DAMP = 1500.0, 150.0  # contact stiffness N/m and damping of the board ("felt")
+ERASER_HALF = (0.035, 0.0175, 0.0175)
+ERASER_XY = (0.30, -0.20)
+CELL = 0.018  # ink cell size, m
+REGIONS = ((-0.03, -0.07), (0.035, 0.075))  # region centres in the board frame
+GRID = 3  # cells per side of a region
+DWELL_STEPS = 2  # control steps a cell must spend under the eraser inside the window
+INK = (0.08, 0.1, 0.45, 1.0)
+BOARD_RGBA = (0.95, 0.95, 0.97, 1.0)
+
+
+class WhiteboardErasing(Task):
+    name = "whiteboard_erasing"
+    sensor = "dense"
+    stages = ("grasp_eraser", "first_erase", "second_erase", "whole_task")
+    max_steps = 400
+
+    def load(self, rig) -> None:
+        self.rig, c = rig, rig.c
+        self.arm = rig.arms[0]
+        col = c.createCollisionShape(c.GEOM_BOX, halfExtents=BOARD_HALF)
+        vis = c.createVisualShape(c.GEOM_BOX, halfExtents=BOARD_HALF, rgbaColor=BOARD_RGBA)
+        self.board = c.createMultiBody(0, col, vis, basePosition=[*BOARD_XY, BOARD_HALF[2]])
+        c.changeDynamics(self.board, -1, contactStiffness=BOARD_K, contactDamping=BOARD_DAMP, lateralFriction=0.4)
+        col = c.createCollisionShape(c.GEOM_BOX, halfExtents=ERASER_HALF)
+        self.eraser_vis = c.createVisualShape(c.GEOM_BOX, halfExtents=ERASER_HALF, rgbaColor=[0.1, 0.3, 0.8, 1])
+        self.eraser = c.createMultiBody(0.06, col, self.eraser_vis, basePosition=[*ERASER_XY, ERASER_HALF[2]])
+        c.changeDynamics(self.eraser, -1, lateralFriction=1.0)
+        # ink cells: visual-only thin boxes, recoloured to the board colour when erased
+        vis = c.createVisualShape(c.GEOM_BOX, halfExtents=[CELL / 2, CELL / 2, 0.0004], rgbaColor=INK)
+        self.cells, self.cell_region, self.cell_local = [], [], []
+        for r, (rx, ry) in enumerate(REGIONS):
+            for i in range(GRID):
+                for j in range(GRID):
+                    local = np.array([rx + (i - (GRID - 1) / 2) * CELL, ry + (j - (GRID - 1) / 2) * CELL])
+                    self.cells.append(c.createMultiBody(0, -1, vis, basePosition=[0, 0, -1]))
+                    self.cell_region.append(r)
+                    self.cell_local.append(local)
+        self.cell_region = np.array(self.cell_region)
+        self.cell_local = np.array(self.cell_local)
+        rig.physics_hooks.append(self.after_physics_step)
+
+    # ---- episode ---------------------------------------------------------------------------
+    def initialize_episode(self, rng, variation: str) -> None:
+        c = self.rig.c
+        self.dz = float(rng.uniform(-0.004, 0.004))
+        self.tilt = rng.uniform(-np.radians(1.5), np.radians(1.5), size=2)
+        self.board_pos = np.array([*BOARD_XY, BOARD_HALF[2] + self.dz])
+        self.board_quat = np.array(c.getQuaternionFromEuler([self.tilt[0], self.tilt[1], 0.0]))
+        c.resetBasePositionAndOrientation(self.board, self.board_pos.tolist(), self.board_quat.tolist())
+        exy = np.array(ERASER_XY) + rng.uniform(-0.015, 0.015, size=2)
+        self.eraser_yaw = float(rng.uniform(-0.25, 0.25))
+        c.resetBasePositionAndOrientation(self.eraser, [*exy, ERASER_HALF[2] + 1e-4],
+                                          c.getQuaternionFromEuler([0, 0, self.eraser_yaw]))
+        c.resetBaseVelocity(self.eraser, [0, 0, 0], [0, 0, 0])
+        eraser_rgba, ink = [0.1, 0.3, 0.8, 1], INK
+        if variation == "object":  # the paper's: eraser colour and ink appearance change
+            eraser_rgba = [*rng.uniform(0.05, 0.95, 3), 1]
+            ink = [*rng.uniform(0.0, 0.6, 3), 1]
+        c.changeVisualShape(self.eraser, -1, rgbaColor=eraser_rgba)
+        self.ink_rgba = ink
+        rot = np.array(c.getMatrixFromQuaternion(self.board_quat.tolist())).reshape(3, 3)
+        for body, local in zip(self.cells, self.cell_local):
+            p = self.board_pos + rot @ np.array([local[0], local[1], BOARD_HALF[2] + 0.0005])
+            c.resetBasePositionAndOrientation(body, p.tolist(), self.board_quat.tolist())
+            c.changeVisualShape(body, -1, rgbaColor=ink)
+        self.dwell = np.zeros(len(self.cells), dtype=np.int64)
+        self.erased = np.zeros(len(self.cells), dtype=bool)
+        self.force_sum, self.force_n, self.force = 0.0, 0, 0.0
+        self.max_force = 0.0
+        self.failure = None
+        self._stage_state = {}
+
+    # ---- physics bookkeeping ----------------------------------------------------------------
+    def board_force(self) -> float:
+        return float(sum(cp[9] for cp in self.rig.c.getContactPoints(self.eraser, self.board)))
+
+    def after_physics_step(self) -> None:
+        self.force_sum += self.board_force()
+        self.force_n += 1
+
+    def after_control_step(self) -> None:
+        # the control-step mean force decides erasing and failure: robust to single-substep spikes
+        self.force = self.force_sum / max(self.force_n, 1)
+        self.force_sum, self.force_n = 0.0, 0
+        self.max_force = max(self.max_force, self.force)
+        if self.force > F_MAX and self.failure is None:
+            self.failure = "excessive force"
+        if F_MIN <= self.force <= F_MAX:
+            under = self._cells_under_eraser()
+            self.dwell[under] += 1
+            newly = under & ~self.erased & (self.dwell >= DWELL_STEPS)
+            for k in np.flatnonzero(newly):
+                self.rig.c.changeVisualShape(self.cells[k], -1, rgbaColor=BOARD_RGBA)
+            self.erased |= newly
+        if self.failure is None and self._stage_state.get("grasp_eraser") and self._eraser_dropped():
+            self.failure = "dropped eraser"
+
+    def _eraser_pose_in_board(self):
+        c = self.rig.c
+        pos, quat = c.getBasePositionAndOrientation(self.eraser)
+        inv_p, inv_q = c.invertTransform(self.board_pos.tolist(), self.board_quat.tolist())
+        lp, lq = c.multiplyTransforms(inv_p, inv_q, pos, quat)
+        yaw = c.getEulerFromQuaternion(lq)[2]
+        return np.array(lp), yaw
+
+    def _cells_under_eraser(self) -> np.ndarray:
+        lp, yaw = self._eraser_pose_in_board()
+        d = self.cell_local - lp[:2]
+        cs, sn = np.cos(-yaw), np.sin(-yaw)
+        local = np.stack([cs * d[:, 0] - sn * d[:, 1], sn * d[:, 0] + cs * d[:, 1]], -1)
+        margin = 0.002
+        return (np.abs(local[:, 0]) <= ERASER_HALF[0] - margin) & (np.abs(local[:, 1]) <= ERASER_HALF[1] - margin)
+
+    def _pad_contacts(self) -> dict:
+        c, arm = self.rig.c, self.arm
+        return {pad: len(c.getContactPoints(arm.uid, self.eraser, linkIndexA=link)) > 0
+                for pad, link in arm.pad_links.items()}
+
+    def _eraser_dropped(self) -> bool:
+        z = self.rig.c.getBasePositionAndOrientation(self.eraser)[0][2]
+        on_board = len(self.rig.c.getContactPoints(self.eraser, self.board)) > 0
+        held = any(self._pad_contacts().values())
+        return not held and not on_board and z < ERASER_HALF[2] + 0.005
+
+    # ---- evaluation ------------------------------------------------------------------------
+    def evaluate(self) -> dict:
+        z = self.rig.c.getBasePositionAndOrientation(self.eraser)[0][2]
+        pads = self._pad_contacts()
+        done_regions = [bool(self.erased[self.cell_region == r].all()) for r in range(len(REGIONS))]
+        flags = {
+            "grasp_eraser": all(pads.values()) and z > ERASER_HALF[2] + 0.02,
+            "first_erase": sum(done_regions) >= 1,
+            "second_erase": sum(done_regions) >= 2,
+        }
+        stages = self._latch(flags)
+        stages["whole_task"] = stages["second_erase"] and self.failure is None
+        return {"stages": stages, "success": stages["whole_task"], "failure": self.failure}
+
+    def privileged(self) -> dict:
+        c = self.rig.c
+        pos, quat = c.getBasePositionAndOrientation(self.eraser)
+        return {"board_force": np.float32(self.force), "eraser_pose": np.array([*pos, *quat], np.float32),
+                "board_pose": np.concatenate([self.board_pos, self.board_quat]).astype(np.float32),
+                "erased_fraction": np.float32(self.erased.mean())}
+
+    # ---- scripted expert ---------------------------------------------------------------------
+    def expert(self, rng):
+        return _EraserExpert(self, rng)
+
+
+class _EraserExpert:
+    """Grasp, lift, then for each region: press to a target force and wipe two strokes with force feedback."""
+
+    def __init__(self, task: WhiteboardErasing, rng):
+        self.t, self.rng = task, rng
+        self.f_target = float(rng.uniform(2.6, 4.0))
+        self.speed = float(rng.uniform(0.8, 1.2))
+        self.mover = Mover(task.arm, rng, speed=0.22 * self.speed)
+        self.plan = self._plan()
+
+    def _board_point(self, local_xy, height):
+        c = self.t.rig.c
+        rot = np.array(c.getMatrixFromQuaternion(self.t.board_quat.tolist())).reshape(3, 3)
+        return self.t.board_pos + rot @ np.array([local_xy[0], local_xy[1], BOARD_HALF[2] + height])
+
+    def _plan(self):
+        """A generator of (tcp target pos, yaw, opening, mode); mode 'pos' or 'force'."""
+        c, t = self.t.rig.c, self.t
+        epos = np.array(c.getBasePositionAndOrientation(t.eraser)[0])
+        yaw = t.eraser_yaw + self.rng.normal(0, 0.02)
+        grasp_z = epos[2] + ERASER_HALF[2] - 0.011 + self.rng.normal(0, 0.001)
+        above = epos + np.array([0, 0, 0.10])
+        yield from self.mover.go(above, yaw, 0.065)
+        yield from self.mover.go(np.array([epos[0], epos[1], grasp_z]), yaw, 0.065)
+        yield from self.mover.hold(np.array([epos[0], epos[1], grasp_z]), yaw, 0.0, steps=12)
+        lift = self._board_point((0, -0.12), 0.09)
+        yield from self.mover.go(np.array([epos[0], epos[1], lift[2]]), yaw, 0.0)
+        for (rx, ry) in REGIONS:
+            for k, dy in enumerate((-0.011, 0.011)):
+                dy += self.rng.normal(0, 0.002)
+                x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
+                start = self._board_point((x0, ry + dy), 0.0)
+                yield from self.mover.go(start + np.array([0, 0, 0.05]), 0.0, 0.0)
+                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, lambda: self.t.force, self.f_target)
+                end = self._board_point((x1, ry + dy), 0.0)
+                yield from self.mover.wipe(end, 0.0, lambda: self.t.force, self.f_target, speed=0.06 * self.speed)
+                yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0)
+        while True:
+            yield from self.mover.hold(self.mover.target, 0.0, 0.0, steps=1)
+
+    def __call__(self) -> np.ndarray:
+        return next(self.plan)

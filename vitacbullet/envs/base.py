@@ -1,0 +1,119 @@
+"""The gymnasium env: a task on the rig, with cameras, tactile pads and lighting randomization.
+
+Observations follow the key schema (vitacbullet.schema) as a nested Dict:
+``{"pixels": {cam: uint8 H×W×3}, "tactile": {pad: uint8 h×w×3}, "proprio": float32 P}``.
+Ground truth goes to ``info`` only: ``info["stage"]``, ``info["success"]``, ``info["failure"]`` and
+``info["privileged"]`` (forces, contact state, marker displacement, object poses and, with
+``expert=True``, the scripted expert's next action as ``expert_action``).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.schema import CAMERA_HW, LIGHTING_MODES, SENSOR_PRESETS, TACTILE_HW, VARIATIONS
+from vitacbullet.sim.lighting import sample_lighting
+from vitacbullet.sim.rig import Rig
+
+RESET_OPTIONS = ("lighting", "variation")
+
+
+class VitacEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, task: str = "whiteboard_erasing", lighting: str = "none", variation: str = "none",
+                 camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
+                 max_steps: int | None = None, sensor: str | None = None, expert: bool = False,
+                 render_mode: str | None = "rgb_array"):
+        from vitacbullet.tasks import make_task
+
+        check_choice("lighting mode", lighting, LIGHTING_MODES)
+        check_choice("variation", variation, VARIATIONS)
+        if sensor is not None:
+            check_choice("sensor preset", sensor, SENSOR_PRESETS)
+        if render_mode not in (None, "rgb_array"):
+            raise VitacError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
+        self.task = make_task(task)
+        self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
+        self.render_mode = render_mode
+        self.max_steps = int(max_steps or self.task.max_steps)
+        self.rig = Rig(num_arms=self.task.num_arms, physics_hz=physics_hz, control_hz=control_hz,
+                       camera_hw=camera_hw, tactile_hw=tactile_hw, sensor=sensor or self.task.sensor)
+        self.task.load(self.rig)
+        h, w = camera_hw
+        th, tw = tactile_hw
+        self.observation_space = spaces.Dict({
+            "pixels": spaces.Dict({cam: spaces.Box(0, 255, (h, w, 3), np.uint8) for cam in self.rig.cameras}),
+            "tactile": spaces.Dict({pad: spaces.Box(0, 255, (th, tw, 3), np.uint8) for pad in self.rig.sensors}),
+            "proprio": spaces.Box(-np.inf, np.inf, (len(self.rig.arms) * 14,), np.float32),
+        })
+        self.action_space = spaces.Box(self.rig.action_low, self.rig.action_high, dtype=np.float32)
+        self._frame = None
+        self._t = 0
+        self._expert = None
+
+    # ------------------------------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        for k in options:
+            check_choice("reset option", k, RESET_OPTIONS)
+        lighting = options.get("lighting", self.lighting_mode)
+        variation = options.get("variation", self.variation)
+        check_choice("lighting mode", lighting, LIGHTING_MODES)
+        check_choice("variation", variation, VARIATIONS)
+        rng = self.np_random
+        self.rig.reset_robot()
+        self.task.initialize_episode(rng, variation)
+        for _ in range(int(0.25 * self.rig.physics_hz)):  # let objects settle before the first frame
+            self.rig.c.stepSimulation()
+        self.lighting = sample_lighting(lighting, rng, cameras=tuple(self.rig.cameras))
+        self.rig.reset_sensors(rng)
+        self._t = 0
+        self._expert = self.task.expert(rng) if self.expert_on else None
+        obs, tactile = self._observe()
+        return obs, self._info(self.task.evaluate(), tactile)
+
+    def step(self, action):
+        self.rig.step(action)
+        self.task.after_control_step()
+        self._t += 1
+        obs, tactile = self._observe()
+        ev = self.task.evaluate()
+        reward = float(np.mean([ev["stages"][s] for s in self.task.stages]))
+        terminated = bool(ev["success"] or ev["failure"] is not None)
+        truncated = bool(not terminated and self._t >= self.max_steps)
+        if truncated and ev["failure"] is None:
+            ev = dict(ev, failure="timeout")
+        return obs, reward, terminated, truncated, self._info(ev, tactile)
+
+    def _observe(self):
+        t = self._t * self.rig.dt
+        pixels = self.rig.render(self.lighting.at(t))
+        tactile = self.rig.read_tactile()
+        self._frame = pixels["third"]
+        obs = {"pixels": pixels, "tactile": {k: v["rgb"] for k, v in tactile.items()},
+               "proprio": self.rig.proprio()}
+        return obs, tactile
+
+    def _info(self, ev, tactile) -> dict:
+        priv = dict(self.task.privileged())
+        for pad, out in tactile.items():
+            priv[f"normal_force_{pad}"] = np.float32(out["normal_force"])
+            priv[f"shear_force_{pad}"] = np.asarray(out["shear_force"], np.float32)
+            priv[f"contact_{pad}"] = bool(out["contact"])
+            priv[f"marker_disp_{pad}"] = np.asarray(out["marker_disp"], np.float32)
+        if self._expert is not None:
+            priv["expert_action"] = np.asarray(self._expert(), np.float32)
+        return {"stage": dict(ev["stages"]), "success": bool(ev["success"]), "failure": ev["failure"] or "",
+                "privileged": priv}
+
+    def render(self):
+        return None if self._frame is None else self._frame.copy()
+
+    def close(self):
+        if getattr(self, "rig", None) is not None:
+            self.rig.close()
+            self.rig = None
