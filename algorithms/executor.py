@@ -1,0 +1,170 @@
+"""Action executors: turn predicted action chunks into one action per env step, batched over envs.
+
+- ``ChunkQueue(n)``: run the first n actions of a chunk open-loop, query again when a row's queue is empty.
+- ``TemporalEnsemble(K, coeff)``: query every step; the action for step t averages every stored chunk's
+  prediction for t with weights exp(−coeff·i), i = 0 the OLDEST prediction (ACT, Zhao et al. 2023).
+
+Both keep per-row state; ``reset(env_ids)`` clears rows (None = all). ``ChunkPolicy`` is the mixin
+giving any chunk-predicting policy ``act(td)``, ``reset()`` and ``check_obs_keys()`` on top of
+``predict_chunk(td) -> (B, K, A)`` (actions in env units).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict
+
+from vitacbullet.errors import VitacError
+
+
+class ChunkQueue:
+    def __init__(self, n_action_steps: int):
+        self.n = int(n_action_steps)
+        self.queue = None  # (B, n, A)
+        self.pos = None  # (B,) next index into the queue; n = empty
+
+    def reset(self, env_ids=None):
+        if self.pos is None:
+            return
+        if env_ids is None:
+            self.queue = self.pos = None
+        else:
+            self.pos[torch.as_tensor(env_ids, dtype=torch.long)] = self.n
+
+    def __call__(self, batch_size: int, predict) -> torch.Tensor:
+        if self.pos is None or self.pos.shape[0] != batch_size:
+            self.pos, self.queue = torch.full((batch_size,), self.n, dtype=torch.long), None
+        rows = torch.nonzero(self.pos >= self.n).flatten()
+        if len(rows):
+            chunk = predict(rows)[:, :self.n]
+            if chunk.shape[1] < self.n:
+                raise VitacError(f"n_action_steps {self.n} exceeds the chunk size {chunk.shape[1]}; lower it")
+            if self.queue is None:
+                self.queue = chunk.new_zeros(batch_size, self.n, chunk.shape[-1])
+            self.queue[rows] = chunk
+            self.pos[rows] = 0
+        action = self.queue[torch.arange(batch_size), self.pos]
+        self.pos += 1
+        return action
+
+
+class TemporalEnsemble:
+    def __init__(self, chunk_size: int, coeff: float = 0.01):
+        self.k, self.coeff = int(chunk_size), float(coeff)
+        self.buf = None  # (B, K, K, A): buf[b, j] = chunk predicted j steps ago
+        self.count = None  # (B,) valid chunks in buf
+
+    def reset(self, env_ids=None):
+        if self.count is None:
+            return
+        if env_ids is None:
+            self.buf = self.count = None
+        else:
+            self.count[torch.as_tensor(env_ids, dtype=torch.long)] = 0
+
+    def __call__(self, batch_size: int, predict) -> torch.Tensor:
+        chunk = predict(torch.arange(batch_size))
+        if chunk.shape[1] != self.k:
+            raise VitacError(f"temporal ensembling expects chunks of {self.k} actions, got {chunk.shape[1]}")
+        if self.buf is None or self.buf.shape[0] != batch_size:
+            self.buf = chunk.new_zeros(batch_size, self.k, self.k, chunk.shape[-1])
+            self.count = torch.zeros(batch_size, dtype=torch.long)
+        self.buf = torch.roll(self.buf, 1, dims=1)
+        self.buf[:, 0] = chunk
+        self.count = (self.count + 1).clamp(max=self.k)
+        j = torch.arange(self.k)
+        preds = self.buf[:, j, j]  # (B, K, A): chunk j's action for the current step
+        age_rank = self.count[:, None] - 1 - j[None]  # 0 = oldest valid chunk
+        w = torch.exp(-self.coeff * age_rank.clamp(min=0).to(chunk.dtype)) * (age_rank >= 0)
+        return (preds * w[..., None]).sum(1) / w.sum(1, keepdim=True)
+
+
+def make_executor(kind: str, chunk_size: int, n_action_steps: int = 0, coeff: float = 0.01):
+    if kind == "ensemble":
+        return TemporalEnsemble(chunk_size, coeff)
+    if kind == "queue":
+        return ChunkQueue(n_action_steps or chunk_size)
+    raise VitacError(f"unknown executor {kind!r}; choose 'ensemble' or 'queue'")
+
+
+def _check_finite(td: TensorDict, keys, what: str):
+    for k in keys:
+        v = td.get(k)
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise VitacError(f"{what} {k!r} contains NaN or inf; check the env/sensor output before calling act()")
+
+
+class ChunkPolicy:
+    """Mixin: act/reset/check_obs_keys for a policy with ``config`` (obs_keys, obs_shapes, executor…)
+    and ``predict_chunk(td) -> (B, K, A)``."""
+
+    executor = None
+
+    def set_executor(self, kind: str | None = None, n_action_steps: int | None = None):
+        """Choose how chunks are executed (eval may override the config's default)."""
+        c = self.config
+        c["executor"] = kind or c.get("executor", "queue")
+        if n_action_steps is not None:
+            c["n_action_steps"] = int(n_action_steps)
+        self.executor = make_executor(c["executor"], c["chunk_size"], c.get("n_action_steps", 0),
+                                      c.get("ensemble_coeff", 0.01))
+
+    def reset(self, env_ids=None):
+        if self.executor is not None:
+            self.executor.reset(env_ids)
+
+    def check_obs_keys(self, env_shapes) -> None:
+        """Raise a VitacError when the env lacks a key this policy reads, or gives it another shape.
+
+        ``env_shapes``: {key (tuple or "a/b"): shape} or a TensorDict/Composite spec of one (unbatched) step.
+        """
+        from vitacbullet.data.dataset import key_str
+
+        if hasattr(env_shapes, "keys") and not isinstance(env_shapes, dict):
+            env_shapes = {key_str(k): tuple(env_shapes[k].shape)
+                          for k in env_shapes.keys(include_nested=True, leaves_only=True)}
+        got = {key_str(k): tuple(v) for k, v in env_shapes.items()}
+        for k in self.config["obs_keys"]:
+            want = tuple(self.config["obs_shapes"][k])
+            if k not in got:
+                raise VitacError(f"the env has no observation {k!r}, which this {self.config['policy']} checkpoint "
+                                 f"reads (it has: {', '.join(sorted(got))}); make the env with the dataset's "
+                                 "sensors/cameras, or train on data that matches the env")
+            if tuple(got[k]) != want:
+                raise VitacError(f"observation {k!r} has shape {tuple(got[k])} in the env but {want} in the "
+                                 "training data; make the env with the dataset's resolutions (meta.json)")
+
+    @torch.no_grad()
+    def act(self, td: TensorDict) -> TensorDict:
+        """Set ``td["action"]`` (B, A) (or (A,) for an unbatched td) from the executor."""
+        from vitacbullet.data.dataset import key_tuple
+
+        keys = [key_tuple(k) for k in self.config["obs_keys"]]
+        missing = [k for k in keys if k not in td.keys(include_nested=True)]
+        if missing:
+            raise VitacError(f"act() got no {missing} (needed by this policy); pass the env's observation td")
+        unbatched = td.batch_dims == 0
+        obs = td.select(*keys)
+        if unbatched:
+            obs = obs.unsqueeze(0)
+        _check_finite(obs, keys, "observation")
+        if self.executor is None:
+            self.set_executor()
+        was_training = self.training
+        self.eval()
+        try:
+            action = self.executor(obs.batch_size[0], lambda rows: self.predict_chunk(obs[rows]))
+        finally:
+            self.train(was_training)
+        if not bool(torch.isfinite(action).all()):
+            raise VitacError("the policy produced NaN/inf actions; the checkpoint is likely diverged "
+                             "(check the training loss curve) or its normalization stats are broken")
+        td.set("action", action[0] if unbatched else action)
+        return td
+
+
+def exp_weights(n: int, coeff: float = 0.01) -> torch.Tensor:
+    """Normalized ensembling weights for n predictions, oldest first (for tests and docs)."""
+    w = torch.tensor([math.exp(-coeff * i) for i in range(n)])
+    return w / w.sum()

@@ -1,0 +1,62 @@
+"""``vitacbullet train``: train a policy on a demo dataset into a checkpoint directory."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "train a policy (act, act_t, tactile_act, vitacmotor, dp, policy_consensus) on a demo dataset"
+
+
+def add_arguments(p):
+    from vitacbullet.schema import FUSIONS, POLICIES, TACTILE_REPRS
+
+    p.add_argument("--policy", required=True, help=f"one of: {', '.join(POLICIES)}")
+    p.add_argument("--data", required=True, type=Path, help="dataset directory (from `vitacbullet demos`)")
+    p.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
+    p.add_argument("--preset", default="cpu", help="tiny | cpu | paper (default: cpu)")
+    p.add_argument("--steps", type=int, default=None, help="total optimizer steps (default: the preset's)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out bit-exactly")
+    p.add_argument("--fusion", default=None, help=f"vitacmotor fusion ablation: {' | '.join(FUSIONS)}")
+    p.add_argument("--tactile-repr", default=None, help=f"tactile representation: {' | '.join(TACTILE_REPRS)}")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a preset entry, e.g. --set chunk_size=20 --set lr=3e-4 (repeatable)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_sets(items) -> dict:
+    from vitacbullet.errors import VitacError
+
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise VitacError(f"--set {it!r} is not KEY=VALUE; write e.g. --set lr=3e-4")
+        k, v = it.split("=", 1)
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k.strip()] = v
+    return out
+
+
+def run(args) -> int:
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.errors import check_choice
+    from vitacbullet.schema import FUSIONS, POLICIES, TACTILE_REPRS
+
+    check_choice("policy", args.policy, POLICIES)
+    options = parse_sets(args.set)
+    if args.fusion is not None:
+        check_choice("fusion", args.fusion, FUSIONS)
+        options["fusion"] = args.fusion
+    if args.tactile_repr is not None:
+        check_choice("tactile representation", args.tactile_repr, TACTILE_REPRS)
+        options["tactile_repr"] = args.tactile_repr
+    summary = train(args.policy, args.data, args.out, preset=args.preset, steps=args.steps, resume=args.resume,
+                    options=options, seed=args.seed, device=args.device, progress=not args.no_progress)
+    tr, va = summary.get("train") or {}, summary.get("val") or {}
+    print(f"trained {args.policy} for {summary['steps_done']}/{summary['total_steps']} steps in "
+          f"{summary['seconds']:.0f} s: train loss {tr.get('loss', float('nan')):.4f}"
+          + (f", val loss {va['loss']:.4f}" if va else "") + f"; checkpoint {summary['checkpoint']}")
+    return 0

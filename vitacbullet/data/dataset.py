@@ -1,0 +1,211 @@
+"""Demo datasets for training: load (with clear errors), split by episode, precompute action chunks, sample.
+
+The on-disk format is the contract in DATASET.md: ``DIR/data`` (a TensorDict memmap, batch [N] = all
+frames of all episodes in episode order) and ``DIR/meta.json``.
+
+Sampling follows the torchrl note (§5): action chunks and their ``is_pad`` masks are precomputed
+once, and a ``TensorDictReplayBuffer`` over a ``TensorStorage`` samples single frames with a
+``RandomSampler``; that reads one image per key per sample instead of K (about 10× cheaper than a
+SliceSampler). The storage wraps memmap views, so images stay on disk until sampled.
+
+Keys in JSON (config.json, meta) are written ``"pixels/third"``; ``key_str``/``key_tuple`` convert.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from vitacbullet.errors import VitacError
+from vitacbullet.io import read_json
+
+REQUIRED_KEYS = ("action", "proprio", "episode", "step")
+
+
+def key_str(key) -> str:
+    return key if isinstance(key, str) else "/".join(key)
+
+
+def key_tuple(key):
+    if isinstance(key, (tuple, list)):
+        return tuple(key) if len(key) > 1 else key[0]
+    parts = tuple(key.split("/"))
+    return parts if len(parts) > 1 else parts[0]
+
+
+def load_dataset(path) -> tuple[TensorDict, dict]:
+    """Return ``(td, meta)`` for a dataset directory; every problem is a VitacError naming the file."""
+    path = Path(path)
+    if not path.is_dir():
+        raise VitacError(f"dataset directory {path} does not exist; record one with `vitacbullet demos --out {path}`")
+    meta = read_json(path / "meta.json", what="dataset metadata")
+    if not isinstance(meta, dict):
+        raise VitacError(f"dataset metadata {path / 'meta.json'} is not a JSON object; re-record the dataset")
+    data_dir = path / "data"
+    if not (data_dir / "meta.json").exists():
+        raise VitacError(f"dataset memmap {data_dir} is missing (no {data_dir / 'meta.json'}); "
+                         "re-record the dataset with `vitacbullet demos`")
+    try:
+        td = TensorDict.load_memmap(data_dir)
+    except Exception as e:  # tensordict raises many types for a damaged memmap
+        raise VitacError(f"dataset memmap {data_dir} is corrupt or truncated ({type(e).__name__}: {e}); "
+                         "re-record the dataset") from None
+    for k in REQUIRED_KEYS:
+        if k not in td.keys():
+            raise VitacError(f"dataset {data_dir} has no {k!r} entry; it does not follow the dataset contract "
+                             "(DATASET.md); re-record it")
+    _check_readable(td, data_dir)
+    frames = meta.get("frames")
+    if frames is not None and int(frames) != td.batch_size[0]:
+        raise VitacError(f"dataset {path}: meta.json says {frames} frames but {data_dir} holds "
+                         f"{td.batch_size[0]}; the dataset is incomplete, re-record it")
+    ep = td["episode"]
+    if ep.numel() == 0:
+        raise VitacError(f"dataset {path} is empty; record at least one episode")
+    if bool((ep[1:] < ep[:-1]).any()):
+        raise VitacError(f"dataset {path}: frames are not in episode order; re-record the dataset")
+    return td, meta
+
+
+def _check_readable(td: TensorDict, data_dir: Path) -> None:
+    """Touch the last element of every memmap so a truncated file fails here, not mid-training."""
+    for k in td.keys(include_nested=True, leaves_only=True):
+        try:
+            t = td.get(k)
+            _ = t[-1].clone() if t.shape[0] else None
+        except Exception as e:
+            raise VitacError(f"dataset memmap {data_dir / ('/'.join(k) if isinstance(k, tuple) else k)}.memmap is "
+                             f"corrupt or truncated ({type(e).__name__}); re-record the dataset") from None
+
+
+def dataset_info(td: TensorDict, meta: dict) -> dict:
+    """What a policy needs to build itself: task, per-key shapes (per frame), proprio/action dims."""
+    shapes = {}
+    for k in td.keys(include_nested=True, leaves_only=True):
+        if (isinstance(k, tuple) and k[0] in ("privileged", "stage")) or k in ("episode", "step"):
+            continue
+        shapes[key_str(k)] = list(td.get(k).shape[1:])
+    return {"task": meta.get("task"), "sensor": meta.get("sensor"), "control_hz": meta.get("control_hz"),
+            "shapes": shapes, "proprio_dim": int(td["proprio"].shape[-1]), "action_dim": int(td["action"].shape[-1]),
+            "episodes": int(td["episode"][-1]) + 1 if td.batch_size[0] else 0}
+
+
+def episode_bounds(episode: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-frame (start, end) frame indices of its episode, end exclusive. Frames are in episode order."""
+    n = episode.shape[0]
+    change = torch.ones(n, dtype=torch.bool)
+    change[1:] = episode[1:] != episode[:-1]
+    starts_at = torch.nonzero(change).flatten()
+    ends_at = torch.cat([starts_at[1:], torch.tensor([n])])
+    ep_id = torch.cumsum(change.long(), 0) - 1
+    return starts_at[ep_id], ends_at[ep_id]
+
+
+def split_by_episode(td: TensorDict, val_fraction: float = 0.1) -> tuple[TensorDict, TensorDict | None]:
+    """Training frames and validation frames as contiguous memmap views (no copy).
+
+    The LAST ``round(val_fraction·E)`` episodes (at least one when E ≥ 2) are held out: episodes are
+    recorded from independent seeds, so the last ones are as random a choice as any, and a contiguous
+    split keeps both parts zero-copy views of the memmap. One episode -> no validation split.
+    """
+    ep = td["episode"]
+    uniq = torch.unique_consecutive(ep)
+    e = len(uniq)
+    n_val = 0 if e < 2 or val_fraction <= 0 else max(1, round(val_fraction * e))
+    if n_val == 0:
+        return td, None
+    first_val = int(torch.nonzero(ep == uniq[e - n_val]).flatten()[0])
+    return td[:first_val], td[first_val:]
+
+
+def action_chunks(action: torch.Tensor, episode: torch.Tensor, chunk: int, offset: int = 0):
+    """``chunk[t, i] = action[t + offset + i]`` within t's episode; ``is_pad`` marks steps outside it.
+
+    Padded entries repeat the nearest valid action (their value never reaches the loss: they are masked).
+    A negative ``offset`` gives past actions (Diffusion Policy predicts from t − n_obs + 1).
+    """
+    start, end = episode_bounds(episode)
+    idx = torch.arange(action.shape[0])[:, None] + offset + torch.arange(chunk)[None, :]
+    is_pad = (idx < start[:, None]) | (idx >= end[:, None])
+    idx = torch.maximum(torch.minimum(idx, end[:, None] - 1), start[:, None])
+    return action[idx], is_pad
+
+
+def history_index(episode: torch.Tensor, horizon: int) -> torch.Tensor:
+    """(N, horizon) frame indices t−horizon+1 … t, clamped to the episode's first frame (repeat-pad)."""
+    start, _ = episode_bounds(episode)
+    idx = torch.arange(episode.shape[0])[:, None] - torch.arange(horizon - 1, -1, -1)[None, :]
+    return torch.maximum(idx, start[:, None])
+
+
+@dataclass
+class BatchSpec:
+    """What the training loop must feed a policy (read from the policy's config)."""
+    obs_keys: list  # keys as tuples/str
+    chunk_size: int
+    action_offset: int = 0
+    obs_horizon: int = 1
+
+    @classmethod
+    def from_config(cls, config: dict) -> "BatchSpec":
+        return cls([key_tuple(k) for k in config["obs_keys"]], int(config["chunk_size"]),
+                   int(config.get("action_offset", 0)), int(config.get("obs_horizon", 1)))
+
+
+class ChunkSampler:
+    """Random single-frame batches with precomputed ``action_chunk`` (B, K, A) and ``action_is_pad`` (B, K).
+
+    With ``obs_horizon > 1`` the observation keys come back with a time dim (B, T_o, ...), oldest first,
+    repeat-padded at episode starts.
+    """
+
+    def __init__(self, td: TensorDict, spec: BatchSpec, batch_size: int, generator: torch.Generator):
+        from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
+
+        missing = [k for k in spec.obs_keys if k not in td.keys(include_nested=True)]
+        if missing:
+            raise VitacError(f"the dataset has no {', '.join(key_str(k) for k in missing)} entries that this policy "
+                             "needs; re-record the dataset (`vitacbullet demos`, with --flows for the cumulative "
+                             "tactile representation) or choose another policy/option")
+        self.spec, self.td = spec, td
+        chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset)
+        store = td.select(*spec.obs_keys, "action", "episode", "step")  # memmap views, no copy
+        store = store.clone(recurse=False)
+        store.set("action_chunk", chunk)
+        store.set("action_is_pad", is_pad)
+        self._hist = history_index(td["episode"].clone(), spec.obs_horizon) if spec.obs_horizon > 1 else None
+        self._obs = td.select(*spec.obs_keys) if self._hist is not None else None
+        self.generator = generator
+        self.rb = TensorDictReplayBuffer(storage=TensorStorage(store), sampler=RandomSampler(),
+                                         batch_size=batch_size, generator=generator)
+
+    def __len__(self) -> int:
+        return self.td.batch_size[0]
+
+    def sample(self) -> TensorDict:
+        batch = self.rb.sample()
+        if self._hist is not None:
+            hidx = self._hist[batch["index"]]  # (B, T_o)
+            hist = self._obs[hidx.flatten()].reshape(*hidx.shape)
+            batch.update(hist)
+        return batch
+
+
+def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches: int):
+    """Deterministic validation batches: evenly spaced frames, no RNG (so validation never perturbs training)."""
+    n = td.batch_size[0]
+    count = min(n, batch_size * max_batches)
+    idx = torch.linspace(0, n - 1, count).round().long().unique()
+    chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset)
+    if spec.obs_horizon > 1:
+        hidx = history_index(td["episode"].clone(), spec.obs_horizon)
+    for s in range(0, len(idx), batch_size):
+        i = idx[s:s + batch_size]
+        b = td.select(*spec.obs_keys, "action")[i].clone()
+        if spec.obs_horizon > 1:
+            b.update(td.select(*spec.obs_keys)[hidx[i].flatten()].reshape(len(i), spec.obs_horizon))
+        b.set("action_chunk", chunk[i])
+        b.set("action_is_pad", is_pad[i])
+        yield b
