@@ -168,3 +168,51 @@ def test_bad_inputs_raise_clear_errors():
         tr.step(np.zeros((60, 80, 3), np.uint8))
     with pytest.raises(VitacError, match="first frame must start"):
         tmc_episode(np.stack([rgb, rgb]), np.array([False, True]))
+
+
+def _write_video(path, frames, fps=10):
+    import imageio
+
+    w = imageio.get_writer(str(path), format="FFMPEG", fps=fps, codec="libx264", quality=9,
+                           pixelformat="yuv420p", macro_block_size=2)
+    for f in frames:
+        w.append_data(f)
+    w.close()
+
+
+def test_tmc_video_renders_four_panels(tmp_path):
+    import imageio
+    import json
+
+    from vitacbullet.cli import main
+
+    hw = (60, 80)
+    pat = MarkerPattern("sparse", hw, np.random.default_rng(0))
+    amps = [0, 0, 0.5, 1.0, 1.5, 1.5, 1.0, 0.5, 0, 0]
+    _write_video(tmp_path / "in.mp4", [pat.render(radial_dilation(hw, a, 10, (40, 30))) for a in amps])
+    out = tmp_path / "out" / "tmc.mp4"
+    assert main(["tmc-video", str(tmp_path / "in.mp4"), "--out", str(out), "--reference-frame", "1"]) == 0
+    frames = [f for f in imageio.get_reader(str(out), format="FFMPEG")]
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert len(frames) == len(amps) == meta["frames"]
+    up = meta["upscale"]
+    assert frames[0].shape == (hw[0] * up, 4 * hw[1] * up, 3)
+    assert meta["scales"]["tmc"] > 0 and meta["reference_frame"] == 1
+    # TMC panel (4th quarter): red-dominant while pressing (frame 3), blue-dominant while releasing (frame 6)
+    q = frames[0].shape[1] // 4
+    press, release = frames[3][:, 3 * q:].astype(int), frames[6][:, 3 * q:].astype(int)
+    assert (press[..., 0] - press[..., 2]).mean() > 5
+    assert (release[..., 2] - release[..., 0]).mean() > 5
+
+
+@pytest.mark.parametrize("content", [b"", b"not a video at all", None], ids=["empty", "junk", "missing"])
+def test_tmc_video_bad_input_is_one_line_error(tmp_path, capsys, content):
+    from vitacbullet.cli import main
+
+    src = tmp_path / "bad.mp4"
+    if content is not None:
+        src.write_bytes(content)
+    assert main(["tmc-video", str(src), "--out", str(tmp_path / "o.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.mp4" in err and "Traceback" not in err
+    assert not (tmp_path / "o.mp4").exists()
