@@ -17,6 +17,7 @@ class Task:
     name: str = "base"
     sensor: str = "dense"  # the paper's sensor kind for this task
     stages: tuple = ()
+    failures: tuple = ()  # the reasons evaluate() may report; "timeout" is added by the env
     max_steps: int = 300
     num_arms: int = 1
 

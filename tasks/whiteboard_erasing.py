@@ -30,6 +30,7 @@ class WhiteboardErasing(Task):
     name = "whiteboard_erasing"
     sensor = "dense"
     stages = ("grasp_eraser", "first_erase", "second_erase", "whole_task")
+    failures = ("excessive force", "dropped eraser")
     max_steps = 400
 
     def load(self, rig) -> None:

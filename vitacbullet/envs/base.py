@@ -64,15 +64,18 @@ class VitacEnv(gym.Env):
         variation = options.get("variation", self.variation)
         check_choice("lighting mode", lighting, LIGHTING_MODES)
         check_choice("variation", variation, VARIATIONS)
-        rng = self.np_random
+        # independent streams per concern: the lighting mode must not change object placement or the
+        # sensor's pattern, so every method and lighting condition sees the same initial states per seed
+        rng_task, rng_light, rng_sensor, rng_expert = self.np_random.spawn(4)
+        self.rig.build(loaders=(self.task.load,))
         self.rig.reset_robot()
-        self.task.initialize_episode(rng, variation)
+        self.task.initialize_episode(rng_task, variation)
         for _ in range(int(0.25 * self.rig.physics_hz)):  # let objects settle before the first frame
             self.rig.c.stepSimulation()
-        self.lighting = sample_lighting(lighting, rng, cameras=tuple(self.rig.cameras))
-        self.rig.reset_sensors(rng)
+        self.lighting = sample_lighting(lighting, rng_light, cameras=tuple(self.rig.cameras))
+        self.rig.reset_sensors(rng_sensor)
         self._t = 0
-        self._expert = self.task.expert(rng) if self.expert_on else None
+        self._expert = self.task.expert(rng_expert) if self.expert_on else None
         obs, tactile = self._observe()
         return obs, self._info(self.task.evaluate(), tactile)
 

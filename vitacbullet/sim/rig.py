@@ -16,7 +16,7 @@ from vitacbullet.sim.client import close_client, make_client
 from vitacbullet.sim.lighting import LightingState
 from vitacbullet.sim.robot import Arm
 
-THIRD_VIEW = dict(eye=(1.05, 0.55, 0.55), target=(0.38, 0.0, 0.03))
+THIRD_VIEW = dict(eye=(0.80, 0.36, 0.36), target=(0.36, -0.04, 0.04))
 # bimanual arms face each other across the table centre line
 ARM_BASES_2 = [((0.0, 0.35, 0.0), 0.0), ((0.0, -0.35, 0.0), 0.0)]
 
@@ -33,25 +33,46 @@ class Rig:
 
         self.physics_hz, self.control_hz, self.substeps = physics_hz, control_hz, int(round(substeps))
         self.dt = 1.0 / control_hz
+        self.num_arms, self.camera_hw, self.tactile_hw, self.sensor = num_arms, camera_hw, tactile_hw, sensor
+        self.third_view = dict(THIRD_VIEW, **(third_view or {}))
+        self._GelSensor = GelSensor
         self.c = make_client(physics_hz)
+        self.build()
+
+    def build(self, loaders=()) -> None:
+        """(Re)create the world from scratch, then run ``loaders`` (e.g. a task's ``load``).
+
+        Resetting the whole simulation on every episode is what makes an episode depend only on its
+        seed: restoreState() keeps contact caches and solver warm starts from earlier episodes, which
+        made the first episode after construction differ from later ones with the same seed.
+        """
+        c = self.c
+        c.resetSimulation()
+        c.setTimeStep(1.0 / self.physics_hz)
+        c.setGravity(0, 0, -9.81)
+        c.setPhysicsEngineParameter(numSolverIterations=50, deterministicOverlappingPairs=1)
         self.table = self._make_table()
-        bases = [((0.0, 0.0, 0.0), 0.0)] if num_arms == 1 else ARM_BASES_2
-        self.arms = [Arm(self.c, pos, yaw) for pos, yaw in bases]
-        sides = [""] if num_arms == 1 else ["left_", "right_"]
-        tv = dict(THIRD_VIEW, **(third_view or {}))
-        self.cameras = {"third": Camera(self.c, camera_hw, fov=50.0, eye=tv["eye"], target=tv["target"])}
+        bases = [((0.0, 0.0, 0.0), 0.0)] if self.num_arms == 1 else ARM_BASES_2
+        self.arms = [Arm(c, pos, yaw) for pos, yaw in bases]
+        sides = [""] if self.num_arms == 1 else ["left_", "right_"]
+        tv = self.third_view
+        self.cameras = {"third": Camera(c, self.camera_hw, fov=50.0, eye=tv["eye"], target=tv["target"])}
+        old_sensors = getattr(self, "sensors", {})
         self.sensors = {}
         for side, arm in zip(sides, self.arms):
-            wrist = "wrist" if num_arms == 1 else f"wrist_{side[:-1]}"
-            self.cameras[wrist] = Camera(self.c, camera_hw, fov=75.0, near=0.01, body=arm.uid,
+            wrist = "wrist" if self.num_arms == 1 else f"wrist_{side[:-1]}"
+            self.cameras[wrist] = Camera(c, self.camera_hw, fov=75.0, near=0.01, body=arm.uid,
                                          link=arm.wrist_camera_link)
             for finger, link in arm.pad_links.items():
-                s = GelSensor(preset=sensor, hw=tactile_hw)
-                s.attach(self.c, arm.uid, link)
-                self.sensors[f"{side}{finger}"] = s
+                name = f"{side}{finger}"
+                s = old_sensors.get(name) or self._GelSensor(preset=self.sensor, hw=self.tactile_hw)
+                s.attach(c, arm.uid, link)
+                self.sensors[name] = s
         self.action_low = np.concatenate([a.action_low for a in self.arms])
         self.action_high = np.concatenate([a.action_high for a in self.arms])
         self.physics_hooks = []  # callables run after every physics step (task bookkeeping)
+        for load in loaders:
+            load(self)
 
     def _make_table(self) -> int:
         col = self.c.createCollisionShape(self.c.GEOM_BOX, halfExtents=[0.5, 0.6, 0.02])
@@ -89,6 +110,8 @@ class Rig:
             self.c.stepSimulation()
             for hook in self.physics_hooks:
                 hook()
+            for s in self.sensors.values():  # stick/slip memory follows the physics, not the frame rate
+                s.update()
 
     def proprio(self) -> np.ndarray:
         return np.concatenate([a.proprio() for a in self.arms])

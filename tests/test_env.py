@@ -1,0 +1,149 @@
+"""The simulator core: env API, specs, lighting, determinism, bad input, resource hygiene."""
+import gc
+import os
+
+import numpy as np
+import pybullet
+import pytest
+import torch
+
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError
+
+SMALL = dict(camera_hw=(32, 32), tactile_hw=(30, 40))
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = VitacEnv("whiteboard_erasing", expert=True, **SMALL)
+    yield e
+    e.close()
+
+
+def run_expert(env, seed, steps, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    frames = [obs]
+    for _ in range(steps):
+        obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+        frames.append(obs)
+        if term or trunc:
+            break
+    return frames, info
+
+
+def test_gymnasium_checker_passes():
+    from gymnasium.utils.env_checker import check_env
+
+    e = VitacEnv("whiteboard_erasing", **SMALL)
+    try:
+        check_env(e, skip_render_check=False)
+    finally:
+        e.close()
+
+
+def test_torchrl_check_env_specs_and_keys():
+    from torchrl.envs import check_env_specs
+
+    from vitacbullet.envs import make_env
+
+    env = make_env("whiteboard_erasing", tmc=True, expert=True, **SMALL)
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        for key in [("pixels", "third"), ("pixels", "wrist"), ("tactile", "left"), ("tactile", "right"),
+                    ("tmc", "left"), "proprio", ("stage", "grasp_eraser"), ("privileged", "expert_action")]:
+            assert key in td.keys(True), key
+        assert td["pixels", "third"].dtype == torch.uint8 and td["proprio"].shape == (14,)
+        assert ("privileged", "marker_disp_left") not in td.keys(True)  # large fields only on request
+    finally:
+        env.close()
+
+
+def test_same_seed_same_observations(env):
+    a, _ = run_expert(env, 5, 60)
+    run_expert(env, 6, 10)  # a different episode in between must not leak into the next one
+    b, _ = run_expert(env, 5, 60)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert np.array_equal(x["pixels"]["third"], y["pixels"]["third"])
+        assert np.array_equal(x["tactile"]["left"], y["tactile"]["left"])
+        assert np.array_equal(x["proprio"], y["proprio"])
+    c, _ = run_expert(env, 7, 0)
+    assert not np.array_equal(a[0]["proprio"], c[0]["proprio"]) or not np.array_equal(
+        a[0]["pixels"]["third"], c[0]["pixels"]["third"])
+
+
+def test_lighting_changes_cameras_not_tactile(env):
+    # step until the pads touch the eraser, so the tactile images carry contact
+    base, info = run_expert(env, 3, 45, options={"lighting": "none"})
+    assert info["privileged"]["contact_left"], "the expert should be holding the eraser by step 45"
+    for mode in ("uniform", "nonuniform", "temporal"):
+        other, _ = run_expert(env, 3, 45, options={"lighting": mode})
+        diff_rgb = np.abs(other[-1]["pixels"]["third"].astype(int) - base[-1]["pixels"]["third"]).mean()
+        assert diff_rgb > 2.0, f"lighting {mode} did not change the third view"
+        assert np.array_equal(other[-1]["tactile"]["left"], base[-1]["tactile"]["left"]), mode
+        assert np.array_equal(other[-1]["tactile"]["right"], base[-1]["tactile"]["right"]), mode
+
+
+def test_temporal_lighting_changes_within_episode(env):
+    frames, _ = run_expert(env, 2, 30, options={"lighting": "temporal"})
+    from vitacbullet.sim.lighting import sample_lighting
+
+    st = sample_lighting("temporal", np.random.default_rng(0))
+    assert st.at(0.0).ambient != st.at(1.0).ambient
+    # the robot barely moves in the first steps; the picture changes through the lighting alone
+    assert np.abs(frames[0]["pixels"]["third"].astype(int) - frames[20]["pixels"]["third"]).mean() > 1.0
+
+
+@pytest.mark.parametrize("bad", [np.full(7, np.nan), np.zeros(6), np.zeros((2, 7))])
+def test_bad_actions_are_clear_errors(env, bad):
+    env.reset(seed=0)
+    with pytest.raises(VitacError) as e:
+        env.step(bad)
+    assert "action" in str(e.value)
+
+
+def test_out_of_range_actions_are_clipped(env):
+    env.reset(seed=0)
+    a = np.full(7, 100.0, np.float32)
+    obs, *_ = env.step(a)  # documented clipping, no error
+    assert np.all(obs["proprio"][:6] <= env.rig.action_high[:6] + 0.05)
+
+
+def test_unknown_names_list_the_choices():
+    with pytest.raises(VitacError, match="whiteboard_erasing"):
+        VitacEnv("whiteboard")
+    with pytest.raises(VitacError, match="nonuniform"):
+        VitacEnv("whiteboard_erasing", lighting="disco", **SMALL)
+    with pytest.raises(VitacError, match="dense"):
+        VitacEnv("whiteboard_erasing", sensor="gelsight", **SMALL)
+
+
+def test_unknown_reset_option(env):
+    with pytest.raises(VitacError, match="lighting"):
+        env.reset(seed=0, options={"light": "none"})
+
+
+def test_privileged_only_in_info(env):
+    obs, info = env.reset(seed=0)
+    assert set(obs) == {"pixels", "tactile", "proprio"}
+    assert "board_force" in info["privileged"] and "stage" in info
+
+
+def test_create_close_cycles_leak_nothing():
+    def rss_mb():
+        with open(f"/proc/{os.getpid()}/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+    ids = []
+    for i in range(100):
+        e = VitacEnv("whiteboard_erasing", camera_hw=(16, 16), tactile_hw=(18, 24))
+        ids.append(e.rig.c._client)
+        e.close()
+        e.close()  # closing twice is harmless
+        if i == 9:
+            gc.collect()
+            start = rss_mb()
+    gc.collect()
+    assert not any(pybullet.isConnected(physicsClientId=c) for c in ids)
+    assert rss_mb() - start < 60, "100 create/close cycles grew memory"
