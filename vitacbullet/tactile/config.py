@@ -28,6 +28,7 @@ class SensorConfig:
     depth_window: float = 0.0035            # render the partner's surface for z in [-depth_window, 0) (< pad thickness)
     max_indent: float = 0.003               # indentation is clipped here
     blur_sigmas_m: tuple = (0.0006, 0.0003, 0.00015)  # pyramid blur (coarse to fine); contact core re-imposed after each
+    blur_final_m: float = 0.00015           # last blur without re-imposing: no kink (ring) where the gel leaves
 
     # --- optics ---
     background_rgb: tuple = (196, 192, 186) # flat gel under its own LEDs (no scene light enters the sensor)
@@ -42,8 +43,8 @@ class SensorConfig:
 
     # --- markers ---
     marker_kind: str = "random"             # "random" (dense) or "grid" (sparse)
-    marker_spacing_m: float = 0.0006        # mean distance between neighbouring markers
-    marker_radius_m: float = 0.00013
+    marker_spacing_m: float = 0.0005        # mean distance between neighbouring markers
+    marker_radius_m: float = 0.00011
     marker_grid: tuple = (9, 11)            # rows, cols for the grid kind
     marker_darkness: float = 0.8            # fraction of light a marker absorbs
     marker_rgb: tuple = (30, 30, 38)

@@ -58,10 +58,15 @@ class PartnerState:
 
 
 class DisplacementField:
+    """Dilation and the patch spread are smooth on the scale of millimetres: they are computed at half
+    resolution and upsampled."""
+
     def __init__(self, cfg):
         self.cfg = cfg
         px = cfg.px
-        s = cfg.dilation_sigma_m / px
+        h, w = cfg.hw
+        self._half = (w // 2, h // 2)
+        s = cfg.dilation_sigma_m / (2 * px)             # in half-resolution pixels
         r = int(np.ceil(3 * s))
         t = np.arange(-r, r + 1, dtype=np.float32)
         g = np.exp(-t ** 2 / (2 * s * s)).astype(np.float32)
@@ -69,22 +74,26 @@ class DisplacementField:
         # a source at +q pushes p towards -q
         self._odd = (-t / s * g).astype(np.float32)
         self._even = g
-        self._norm = cfg.dilation_gain / (s * s)        # so that gain ~ bulge displacement per unit depth
-        self._spread = cfg.shear_spread_m / px
-        h, w = cfg.hw
+        # gain ~ bulge displacement per unit depth; x2: the output is in full-resolution pixels
+        self._norm = 2.0 * cfg.dilation_gain / (s * s)
+        self._spread = cfg.shear_spread_m / (2 * px)
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         self._x_m = (xx + 0.5 - w / 2) * px
         self._y_m = (yy + 0.5 - h / 2) * px
 
+    def _up(self, a):
+        return cv2.resize(a, (self.cfg.hw[1], self.cfg.hw[0]), interpolation=cv2.INTER_LINEAR)
+
     def dilation(self, indent_m: np.ndarray) -> np.ndarray:
-        ipx = indent_m * (self._norm / self.cfg.px)
-        ux = cv2.sepFilter2D(ipx, cv2.CV_32F, self._odd, self._even, borderType=cv2.BORDER_CONSTANT)
-        uy = cv2.sepFilter2D(ipx, cv2.CV_32F, self._even, self._odd, borderType=cv2.BORDER_CONSTANT)
-        return np.stack([ux, uy], -1)
+        small = cv2.resize(indent_m, self._half, interpolation=cv2.INTER_AREA) * (self._norm / (2 * self.cfg.px))
+        ux = cv2.sepFilter2D(small, cv2.CV_32F, self._odd, self._even, borderType=cv2.BORDER_CONSTANT)
+        uy = cv2.sepFilter2D(small, cv2.CV_32F, self._even, self._odd, borderType=cv2.BORDER_CONSTANT)
+        return self._up(cv2.merge([ux, uy]))
 
     def patch_weight(self, patch: np.ndarray) -> np.ndarray:
         """Blurred contact patch, 1 inside a large patch; how much the gel follows the stuck region."""
-        wgt = cv2.GaussianBlur(patch.astype(np.float32), (0, 0), self._spread, borderType=cv2.BORDER_CONSTANT)
+        small = cv2.resize(patch.astype(np.float32), self._half, interpolation=cv2.INTER_AREA)
+        wgt = self._up(cv2.GaussianBlur(small, (0, 0), self._spread, borderType=cv2.BORDER_CONSTANT))
         m = float(wgt.max())
         return wgt / m if m > 0 else wgt
 

@@ -11,10 +11,14 @@ import cv2
 import numpy as np
 
 
-def smooth_imprint(raw: np.ndarray, sigmas_px) -> np.ndarray:
-    """raw: float32 (h, w) indentation (m, >= 0). Returns the blurred gel indentation (same shape)."""
+def smooth_imprint(raw: np.ndarray, sigmas_px, final_sigma_px: float = 0.0) -> np.ndarray:
+    """raw: float32 (h, w) indentation (m, >= 0). Returns the blurred gel indentation (same shape).
+    ``final_sigma_px`` rounds off the kink where the gel leaves the object (it would show as a ring
+    in the shading)."""
     out = raw
     for s in sigmas_px:
         out = cv2.GaussianBlur(out, (0, 0), sigmaX=float(s), borderType=cv2.BORDER_REPLICATE)
         out = np.maximum(out, raw)  # where the gel touches, it has the object's shape
+    if final_sigma_px > 0:
+        out = cv2.GaussianBlur(out, (0, 0), sigmaX=float(final_sigma_px), borderType=cv2.BORDER_REPLICATE)
     return out.astype(np.float32, copy=False)

@@ -40,6 +40,12 @@ class Optics:
         tex *= cfg.gel_texture / max(float(tex.std()), 1e-6)
         self.background = (bg + tex[..., None]).astype(np.float32)
         self.gain = cfg.light_gain * float(rng.uniform(0.92, 1.08))
+        rgb = self.gain * self._light_rgb                       # (lights, 3)
+        m = np.stack([self._flat * rgb.sum(0),                  # coefficient of (nz - 1)
+                      -(self._light_xy[:, 0:1] * rgb).sum(0),   # of gx nz
+                      -(self._light_xy[:, 1:2] * rgb).sum(0),   # of gy nz
+                      np.full(3, cfg.contact_tint * 1000.0)], 1)  # of the depth (levels per m)
+        self._shade_matrix = m.astype(np.float32)
         self.noise = rng.normal(0.0, cfg.noise_std, size=(_NOISE_BANK, h, w, 3)).astype(np.float32)
         self._noise_rng = np.random.default_rng(rng.integers(2 ** 63))
 
@@ -47,14 +53,12 @@ class Optics:
         """float32 (h, w, 3) image of a gel indented by ``height_m`` (m), before markers and noise."""
         gx = cv2.Sobel(height_m, cv2.CV_32F, 1, 0, ksize=3, scale=1.0 / (8.0 * px))
         gy = cv2.Sobel(height_m, cv2.CV_32F, 0, 1, ksize=3, scale=1.0 / (8.0 * px))
-        inv_norm = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
-        # inside normal (-gx, -gy, -1)/|n| against lights below the gel at (lx, ly, -sin el)
-        lx, ly = self._light_xy[:, 0], self._light_xy[:, 1]
-        diff = (self._flat - gx[..., None] * lx - gy[..., None] * ly) * inv_norm[..., None] - self._flat
-        img = self.background + (diff.reshape(-1, 3) @ (self.gain * self._light_rgb)).reshape(self.h, self.w, 3)
-        if self.cfg.contact_tint:
-            img += (self.cfg.contact_tint * 1000.0 * height_m)[..., None]
-        return img
+        nz = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+        # inside normal -(gx, gy, 1) nz against lights below the gel at (lx, ly, -sin el): the change of
+        # n.L from the flat gel is linear in (nz - 1, gx nz, gy nz), so all lights and colours are one 3x4
+        # colour transform of those maps and the depth (contact tint)
+        feats = cv2.merge([nz - 1.0, gx * nz, gy * nz, height_m])
+        return cv2.add(self.background, cv2.transform(feats, self._shade_matrix))
 
     def finish(self, img: np.ndarray, marker_mask: np.ndarray, noise: bool = True) -> np.ndarray:
         """Draw markers (mask in [0, 1]) and add sensor noise; returns uint8 (h, w, 3)."""

@@ -154,7 +154,7 @@ class GelSensor:
         t2 = time.perf_counter()
         raw = np.nan_to_num(-z, nan=0.0)
         np.clip(raw, 0.0, self.cfg.max_indent, out=raw)
-        indent = smooth_imprint(raw, self._sigmas_px)
+        indent = smooth_imprint(raw, self._sigmas_px, self.cfg.blur_final_m / self.px)
         t3 = time.perf_counter()
         img = self.optics.shade(indent, self.px)
         t4 = time.perf_counter()

@@ -1,0 +1,58 @@
+"""``vitacbullet snapshot``: a PNG of both gel sensor kinds under the same press (from the ProbeRig)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from vitacbullet.tactile.panels import tactile_panels  # noqa: F401  (reused by other commands)
+
+HELP = "write a PNG of the dense and sparse tactile sensors under the same press (image, indentation, marker field)"
+
+
+def add_arguments(p):
+    p.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    p.add_argument("--shape", default="sphere", help="indenter: sphere, cylinder, box or ring (default sphere)")
+    p.add_argument("--force", type=float, default=6.0, help="normal force in N (default 6)")
+    p.add_argument("--slide", type=float, default=0.0015,
+                   help="slide along +x after pressing, in m, to show shear (default 0.0015; 0 = none)")
+    p.add_argument("--seed", type=int, default=0, help="marker pattern / noise seed (default 0)")
+    p.add_argument("--scale", type=int, default=2, help="pixel upscaling of the panels (default 2)")
+
+
+def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
+    """The last ProbeRig frame of press -> hold -> slide for each sensor preset, keyed by preset."""
+    from vitacbullet.schema import SENSOR_PRESETS
+    from vitacbullet.tactile import ProbeRig
+
+    script = [("press", force, 0.5), ("hold", 0.1)]
+    if slide:
+        script.append(("slide", slide, 0.0, 0.3))
+    frames = {}
+    for preset in SENSOR_PRESETS:
+        with ProbeRig(preset=preset, shape=shape, seed=seed) as rig:
+            frames[preset] = rig.run(script)[-1]
+    return frames
+
+
+def run(args) -> int:
+    import cv2
+
+    from vitacbullet.errors import VitacError
+    from vitacbullet.io import write_bytes_atomic
+    from vitacbullet.tactile.probe import SHAPES
+
+    if args.shape not in SHAPES:
+        raise VitacError(f"unknown indenter shape {args.shape!r}; choose one of: {', '.join(SHAPES)}")
+    if not 0 < args.force <= 20:
+        raise VitacError(f"--force {args.force} must be in (0, 20] N")
+    if not 1 <= args.scale <= 8:
+        raise VitacError(f"--scale {args.scale} must be between 1 and 8")
+    if args.out.suffix.lower() != ".png":
+        raise VitacError(f"--out {args.out} must end in .png")
+    frames = press_frames(args.shape, args.force, args.slide, args.seed)
+    img = tactile_panels(frames, scale=args.scale)
+    ok, buf = cv2.imencode(".png", img[..., ::-1])
+    write_bytes_atomic(args.out, buf.tobytes())
+    f = frames["dense"]
+    print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}): {args.shape} at {f['normal_force']:.2f} N, "
+          f"max indentation {f['indentation'].max() * 1e3:.2f} mm")
+    return 0
