@@ -93,6 +93,22 @@ def test_press_depth_area_and_force_grow_and_match_pybullet():
         rig.close()
 
 
+def test_indentation_follows_force_whatever_the_contact_shape():
+    depth = {}
+    for shape, comp in [("sphere", True), ("box", True), ("ring", True), ("sphere", False), ("box", False)]:
+        rig = _rig("dense", shape=shape, shape_independent_stiffness=comp)
+        try:
+            f = rig.run([("press", 5.0, 0.4), ("hold", 0.2)])[-1]
+            assert f["normal_force"] == pytest.approx(5.0, rel=0.1)
+            depth[shape, comp] = f["indentation"].max()
+        finally:
+            rig.close()
+    # pybullet's stiffness is per contact point: without the compensation a box face (4 points) barely sinks
+    assert depth["box", False] < 0.5 * depth["sphere", False]
+    for shape in ("box", "ring"):
+        assert 0.75 < depth[shape, True] / depth["sphere", True] < 1.33
+
+
 def c_dyn(rig):
     return rig.c.getDynamicsInfo(rig.pad_body, rig.pad_link)
 

@@ -23,10 +23,13 @@ class SensorConfig:
     contact_stiffness: float = 5000.0       # N/m: 1-10 N indents 0.2-2 mm
     contact_damping: float = 100.0          # N s/m: enough to stop a rigid indenter ringing at 240 Hz
     lateral_friction: float = 1.0           # pad friction; PyBullet multiplies it with the partner's
+    shape_independent_stiffness: bool = True  # divide the stiffness by the number of contact points (see sensor)
 
     # --- depth camera / imprint ---
     depth_window: float = 0.0035            # render the partner's surface for z in [-depth_window, 0) (< pad thickness)
     max_indent: float = 0.003               # indentation is clipped here
+    depth_downsample: int = 2               # render depth at 1/n resolution, upsample: TinyRenderer's cost is
+                                            # per covered pixel (a 24 mm cylinder: 4.5 ms at 160x120, 1.6 at 80x60)
     blur_sigmas_m: tuple = (0.0006, 0.0003, 0.00015)  # pyramid blur (coarse to fine); contact core re-imposed after each
     blur_final_m: float = 0.00015           # last blur without re-imposing: no kink (ring) where the gel leaves
 
@@ -81,6 +84,9 @@ class SensorConfig:
         if cfg.contact_stiffness <= 0 or cfg.shear_stiffness <= 0:
             raise VitacError("contact_stiffness and shear_stiffness must be > 0 (N/m)")
         check_choice("marker_kind", cfg.marker_kind, ("random", "grid"))
+        check_choice("depth_downsample", cfg.depth_downsample, (1, 2, 4))
+        if hw[0] % cfg.depth_downsample or hw[1] % cfg.depth_downsample:
+            raise VitacError(f"hw={hw} must be divisible by depth_downsample={cfg.depth_downsample}")
         return cfg
 
 

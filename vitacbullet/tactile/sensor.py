@@ -28,6 +28,7 @@ depth camera (see depth.py).
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from vitacbullet.errors import VitacError
@@ -44,7 +45,8 @@ class GelSensor:
         self.cfg = SensorConfig.make(preset, hw, pad_size, **overrides)
         self.h, self.w = self.cfg.hw
         self.px = self.cfg.px
-        self.camera = DepthCamera(self.cfg.hw, self.cfg.pad_size, self.cfg.depth_window)
+        d = self.cfg.depth_downsample
+        self.camera = DepthCamera((self.h // d, self.w // d), self.cfg.pad_size, self.cfg.depth_window)
         self.optics = Optics(self.cfg)
         self.markers = MarkerPattern(self.cfg)
         self.field = DisplacementField(self.cfg)
@@ -69,6 +71,7 @@ class GelSensor:
         client.changeDynamics(body_uid, link_index, contactStiffness=cfg.contact_stiffness,
                               contactDamping=cfg.contact_damping, lateralFriction=cfg.lateral_friction)
         self.client, self.body, self.link = client, body_uid, link_index
+        self._n_points_set = 1
         self._partners.clear()
         return self
 
@@ -85,18 +88,20 @@ class GelSensor:
 
     # ------------------------------------------------------------------ physics-rate state
     def _contacts(self):
-        """Per partner (body, link): normal force, friction force on the gel (pad frame), centroid."""
+        """Per partner (body, link): normal force, friction force on the gel (pad frame), centroid; the
+        pad's pose (None without contact points) and the number of contact points."""
         c = self.client
-        pts = c.getContactPoints(bodyA=self.body, linkIndexA=self.link)
+        pts = [pt for pt in c.getContactPoints(bodyA=self.body, linkIndexA=self.link)
+               if pt[1] == self.body and pt[3] == self.link]
+        if not pts:
+            return {}, None, 0
         T_wp = link_frame(c, self.body, self.link)
         R_pw = T_wp[:3, :3].T
         out = {}
         for pt in pts:
-            if pt[1] != self.body or pt[3] != self.link:
-                continue  # pybullet may list the pair the other way round for self-contacts
             key = (pt[2], pt[4])
             fn = pt[9]
-            # friction on body A is sum f_i dir_i (pybullet reports both directions with signed forces)
+            # friction on body A: pybullet reports two directions with signed magnitudes
             ft_w = pt[10] * np.asarray(pt[11]) + pt[12] * np.asarray(pt[13])
             pos = R_pw @ (np.asarray(pt[5]) - T_wp[:3, 3])
             e = out.setdefault(key, [0.0, np.zeros(3), np.zeros(3), 0, np.zeros(3)])
@@ -110,26 +115,42 @@ class GelSensor:
             ft = R_pw @ ft_w
             centroid = wpos / fn if fn > 1e-9 else pos / n
             res[key] = (fn, ft[:2], centroid[:2])
-        return res, T_wp
+        return res, T_wp, len(pts)
+
+    def _set_point_stiffness(self, n_points: int) -> None:
+        """PyBullet's contact stiffness acts per contact point: a box face (4 points) would sink 4x less
+        than a sphere (1 point) under the same force. Dividing the stiffness by the number of points makes
+        the gel's total stiffness, and so indentation ~ F/k, independent of the contact's shape. The new
+        value takes effect on the next physics step."""
+        n = max(n_points, 1)
+        if n != self._n_points_set:
+            cfg = self.cfg
+            self.client.changeDynamics(self.body, self.link, contactStiffness=cfg.contact_stiffness / n,
+                                       contactDamping=cfg.contact_damping / n)
+            self._n_points_set = n
 
     def update(self):
-        """Integrate the stick/slip memory. Optional: call every physics step for exact slip paths; read()
-        calls it too. Returns the per-partner contact summary."""
+        """Integrate the stick/slip memory and keep the gel's stiffness shape-independent. Call it after
+        every physics step (the env does); read() calls it too. Cheap without contact (one pybullet
+        query). Returns the per-partner contact summary {(body, link): (F_n, F_t pad xy, centroid xy)}."""
         if self.client is None:
             raise VitacError("GelSensor is not attached; call attach(client, body_uid, link_index) first")
-        contacts, T_wp = self._contacts()
-        T_pw = np.linalg.inv(T_wp)
+        contacts, T_wp, n_points = self._contacts()
+        if self.cfg.shape_independent_stiffness:
+            self._set_point_stiffness(n_points)
         alive = {}
-        for key, (fn, ft, centroid) in contacts.items():
-            if fn <= 0:
-                continue
-            T_po = T_pw @ link_frame(self.client, key[0], key[1])
-            st = self._partners.get(key)
-            if st is None:
-                mu = self.cfg.lateral_friction * self.client.getDynamicsInfo(key[0], key[1])[1]
-                st = PartnerState(T_prev=T_po, mu=mu, centroid=np.asarray(centroid, float), fn=fn)
-            st.advance(T_po, centroid, fn, self.cfg)
-            alive[key] = st
+        if contacts:
+            T_pw = np.linalg.inv(T_wp)
+            for key, (fn, ft, centroid) in contacts.items():
+                if fn <= 0:
+                    continue
+                T_po = T_pw @ link_frame(self.client, key[0], key[1])
+                st = self._partners.get(key)
+                if st is None:
+                    mu = self.cfg.lateral_friction * self.client.getDynamicsInfo(key[0], key[1])[1]
+                    st = PartnerState(T_prev=T_po, mu=mu, centroid=np.asarray(centroid, float), fn=fn)
+                st.advance(T_po, centroid, fn, self.cfg)
+                alive[key] = st
         self._partners = alive   # partners that left lose their memory: the gel springs back
         self._last_contacts = contacts
         self._T_wp = T_wp
@@ -154,6 +175,9 @@ class GelSensor:
         t2 = time.perf_counter()
         raw = np.nan_to_num(-z, nan=0.0)
         np.clip(raw, 0.0, self.cfg.max_indent, out=raw)
+        if self.cfg.depth_downsample > 1:
+            raw = cv2.resize(raw, (self.w, self.h), interpolation=cv2.INTER_LINEAR)
+            seg = cv2.resize(seg.astype(np.int32), (self.w, self.h), interpolation=cv2.INTER_NEAREST)
         indent = smooth_imprint(raw, self._sigmas_px, self.cfg.blur_final_m / self.px)
         t3 = time.perf_counter()
         img = self.optics.shade(indent, self.px)
