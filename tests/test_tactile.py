@@ -109,6 +109,27 @@ def test_indentation_follows_force_whatever_the_contact_shape():
         assert 0.75 < depth[shape, True] / depth["sphere", True] < 1.33
 
 
+def test_probe_labels_follow_the_script_and_bad_segments_are_refused():
+    rig = _rig("sparse")
+    try:
+        frames = rig.run([("wait", 0.1), ("press", 4.0, 0.4), ("hold", 0.2), ("slide", 0.001, 0.0, 0.2),
+                          ("press", 2.0, 0.2), ("release", 0.4), ("wait", 0.1)])
+        states = [f["state"] for f in frames]
+        assert states[0] == "no_contact" and states[-1] == "no_contact"
+        assert set(states) == set(CONTACT_STATES)
+        order = [states.index(s) for s in ("making", "stable", "sliding", "releasing")]
+        assert order == sorted(order)
+        assert all(s == "releasing" for s in [f["state"] for f in rig_frames_of(frames, 4)])
+        with pytest.raises(VitacError, match="probe segment"):
+            rig.run([("jump", 1.0)])
+        with pytest.raises(VitacError, match="needs 3 numbers"):
+            rig.run([("slide", 0.001, 0.5)])
+        with pytest.raises(VitacError, match="duration"):
+            rig.run([("hold", 0)])
+    finally:
+        rig.close()
+
+
 def c_dyn(rig):
     return rig.c.getDynamicsInfo(rig.pad_body, rig.pad_link)
 

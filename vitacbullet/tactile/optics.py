@@ -68,6 +68,17 @@ class Optics:
             img += self.noise[self._noise_rng.integers(_NOISE_BANK)]
         return np.clip(img + 0.5, 0, 255).astype(np.uint8)
 
-    def reference(self, marker_mask: np.ndarray) -> np.ndarray:
+    def set_markers(self, rest_mask: np.ndarray) -> None:
+        """Pre-compose the no-contact frames (reference + each noise frame of the bank) for this pattern."""
+        self._reference = self.finish(self.background, rest_mask, noise=False)
+        a = (self.cfg.marker_darkness * rest_mask)[..., None]
+        flat = self.background * (1.0 - a) + a * np.asarray(self.cfg.marker_rgb, np.float32)
+        self._flat_bank = np.clip(flat[None] + self.noise + 0.5, 0, 255).astype(np.uint8)
+
+    def reference(self) -> np.ndarray:
         """The noise-free no-contact frame."""
-        return self.finish(self.background, marker_mask, noise=False)
+        return self._reference.copy()
+
+    def flat_frame(self) -> np.ndarray:
+        """A no-contact frame with fresh sensor noise (from the pre-composed bank: no per-pixel work)."""
+        return self._flat_bank[self._noise_rng.integers(_NOISE_BANK)].copy()

@@ -127,7 +127,8 @@ class ProbeRig:
         self.cid = c.createConstraint(self.indenter, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], [0, 0, z0])
         self._max_force = 200.0
         self._target = np.array([0.0, 0.0, _START_GAP, 0.0])  # tip x, y, z, yaw (pad frame == world)
-        self._force_corr = 0.0
+        self._force = 0.0        # normal force being held (N)
+        self._force_corr = 0.0   # integral correction of the tip depth (m)
 
     # ------------------------------------------------------------------ control
     def _apply_target(self):
@@ -158,63 +159,45 @@ class ProbeRig:
         return np.array([pos[0], pos[1], pos[2] - self.tip_offset, yaw], np.float32)
 
     def run(self, script) -> list:
-        """Run a script (see the module docstring); returns one frame dict per control step."""
+        """Run a script (see the module docstring); returns one frame dict per control step. Successive
+        calls continue from where the last one stopped."""
+        segments = [_check_segment(seg) for seg in script]
         frames = []
-        force = 0.0
-        for i, seg in enumerate(script):
-            kind = seg[0] if isinstance(seg, (tuple, list)) and seg else None
-            check_choice("probe segment", kind, _SEGMENT_ARGS)
-            if len(seg) != 1 + _SEGMENT_ARGS[kind]:
-                raise VitacError(f"probe segment {seg!r} needs {_SEGMENT_ARGS[kind]} numbers after {kind!r}")
-            duration = float(seg[-1])
-            n = max(int(round(duration / (self.dt * self.substeps))), 1)
-            start = self._target.copy()
-            f0 = force
+        for i, (kind, args) in enumerate(segments):
+            n = max(int(round(args[-1] / (self.dt * self.substeps))), 1)
+            start, f0 = self._target.copy(), self._force
             for j in range(n):
                 for s in range(self.substeps):
                     a = (j * self.substeps + s + 1) / (n * self.substeps)
-                    ft = None
-                    if kind == "press":
-                        # from no contact: approach the surface in the first 30 %, then ramp the force
-                        target_f = float(seg[1])
-                        if a < 0.3 and f0 == 0:
-                            self._target[2] = start[2] * (1 - a / 0.3)
-                            ft = None
-                            force = 0.0
-                        else:
-                            a0 = 0.3 if f0 == 0 else 0.0
-                            force = f0 + (target_f - f0) * _smooth((a - a0) / (1 - a0))
-                            ft = force
-                    elif kind == "release":
-                        if a < 0.6:
-                            force = f0 * (1 - _smooth(a / 0.6))
-                            ft = force
-                            if force <= 1e-3:
-                                ft = None
-                        else:
-                            force = 0.0
-                            self._force_corr = 0.0
-                            z_end = _START_GAP
-                            self._target[2] = min(self._target[2] + (z_end + 0.001) * (self.dt * 60), z_end)
-                            ft = None
-                    elif kind == "slide":
-                        self._target[0] = start[0] + float(seg[1]) * a
-                        self._target[1] = start[1] + float(seg[2]) * a
-                        ft = force if force > 0 else None
-                    elif kind == "twist":
-                        self._target[3] = start[3] + float(seg[1]) * a
-                        ft = force if force > 0 else None
-                    else:  # hold, wait
-                        ft = force if force > 0 else None
-                    self._physics_step(ft)
+                    self._physics_step(self._setpoint(kind, args, a, start, f0))
                 out = self.sensor.read()
-                out["state"] = _label(kind, out["contact"])
-                out["segment"] = i
-                out["time"] = self.time
-                out["target_force"] = force
-                out["indenter_pose"] = self.indenter_pose()
+                label = "release" if kind == "press" and args[0] < f0 else kind   # pressing less = releasing
+                out.update(state=_label(label, out["contact"]), segment=i, time=self.time,
+                           target_force=self._force, indenter_pose=self.indenter_pose())
                 frames.append(out)
         return frames
+
+    def _setpoint(self, kind, args, a, start, f0):
+        """Move the x/y/yaw target for progress ``a`` in (0, 1] of a segment; return the normal force to
+        hold (None: the tip height is position-controlled)."""
+        if kind == "press":
+            approach = 0.3 if f0 == 0 else 0.0   # from no contact: reach the surface first
+            if a < approach:
+                self._target[2] = start[2] * (1 - a / approach)
+                return None
+            self._force = f0 + (args[0] - f0) * _smooth((a - approach) / (1 - approach))
+        elif kind == "release":                  # ramp the force down, then lift back to the start gap
+            if a < 0.6:
+                self._force = f0 * (1 - _smooth(a / 0.6))
+            else:
+                self._force, self._force_corr = 0.0, 0.0
+                self._target[2] = min(self._target[2] + (_START_GAP + 0.001) * self.dt * 60, _START_GAP)
+        elif kind == "slide":
+            self._target[0] = start[0] + args[0] * a
+            self._target[1] = start[1] + args[1] * a
+        elif kind == "twist":
+            self._target[3] = start[3] + args[0] * a
+        return self._force if self._force > 1e-3 else None
 
     def close(self):
         if self.c is not None:
@@ -226,6 +209,22 @@ class ProbeRig:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _check_segment(seg):
+    kind = seg[0] if isinstance(seg, (tuple, list)) and seg else None
+    check_choice("probe segment", kind, _SEGMENT_ARGS)
+    if len(seg) != 1 + _SEGMENT_ARGS[kind]:
+        raise VitacError(f"probe segment {tuple(seg)!r} needs {_SEGMENT_ARGS[kind]} numbers after {kind!r}")
+    try:
+        args = [float(v) for v in seg[1:]]
+    except (TypeError, ValueError):
+        raise VitacError(f"probe segment {tuple(seg)!r}: the values after {kind!r} must be numbers") from None
+    if not args[-1] > 0:
+        raise VitacError(f"probe segment {tuple(seg)!r}: the duration (last value) must be > 0 s")
+    if kind == "press" and not 0 < args[0] <= 30:
+        raise VitacError(f"probe segment {tuple(seg)!r}: the force must be in (0, 30] N")
+    return kind, args
 
 
 def _smooth(a: float) -> float:

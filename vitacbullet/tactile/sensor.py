@@ -3,8 +3,13 @@
     s = GelSensor(preset="dense", hw=(120, 160), pad_size=(0.020, 0.015))
     s.attach(client, body_uid, link_index)   # sets the pad's contact stiffness/damping and friction
     s.reset(rng)                             # new episode: new marker pattern, background, noise
-    ...step physics...; s.update()           # optional, every physics step: finer stick/slip integration
+    ...each physics step: client.stepSimulation(); s.update()
     out = s.read()                           # once per control step
+
+``update()`` (cheap: one contact query without contact) integrates the stick/slip memory at physics rate
+and keeps the gel's total stiffness shape-independent (PyBullet's contact stiffness acts per contact
+point, so the sensor divides it by the number of points). Without it, read() still works but
+integrates slip at the frame rate and flat contacts sink up to 4x less.
 
 Pad link frame: origin at the centre of the gel's outer surface, +z the outward normal; image columns
 run along +x, rows along +y, pixel (r, c) <-> x = (c + 0.5 - w/2) px, y = (r + 0.5 - h/2) px.
@@ -19,14 +24,16 @@ run along +x, rows along +y, pixel (r, c) <-> x = (c + 0.5 - w/2) px, y = (r + 0
   normal_force  float             N, sum of PyBullet's normal forces on the pad link
   shear_force   float32 (2,)      N, friction force the partners exert on the gel, pad frame (x, y)
   contact       bool              any contact point with positive normal force
-  slipping      bool              a partner's shear is at its friction limit
+  slipping      bool              a partner's shear is at its friction limit and it moved
   rendered      bool              False when the depth render was skipped (no contact)
 
-Speed: without contact points on the pad link nothing is rendered: the flat frame (reference + fresh
-noise) comes back in well under a millisecond. With contact, only the contact partners are drawn by the
-depth camera (see depth.py).
+Speed: without contact points on the pad link nothing is rendered: a pre-composed flat frame with fresh
+noise comes back (~0.1 ms). With contact, only the contact partners are drawn by the depth camera (see
+depth.py), at half resolution by default (``depth_downsample``).
 """
 from __future__ import annotations
+
+import time
 
 import cv2
 import numpy as np
@@ -81,7 +88,8 @@ class GelSensor:
             raise VitacError("GelSensor.reset needs a numpy Generator, e.g. np.random.default_rng(seed)")
         self.markers.reset(rng)
         self.optics.reset(rng)
-        self.reference_rgb = self.optics.reference(self.markers.rest_mask)
+        self.optics.set_markers(self.markers.rest_mask)
+        self.reference_rgb = self.optics.reference()
         self._partners = {}
         self._zero_disp = np.zeros((self.h, self.w, 2), np.float32)
         self._zero_ind = np.zeros((self.h, self.w), np.float32)
@@ -158,7 +166,6 @@ class GelSensor:
 
     # ------------------------------------------------------------------ frame
     def read(self) -> dict:
-        import time
         t0 = time.perf_counter()
         contacts = self.update()
         fn_total = float(sum(v[0] for v in contacts.values()))
@@ -199,16 +206,16 @@ class GelSensor:
                             displacement=(t5 - t4) * 1e3, markers=(t6 - t5) * 1e3)
         return {
             "rgb": rgb, "indentation": indent, "marker_disp": disp,
-            "markers": self.markers.positions(disp), "markers_rest": self.markers.rest,
+            "markers": self.markers.positions(disp), "markers_rest": self.markers.rest.copy(),
             "normal_force": fn_total, "shear_force": ft_total, "contact": fn_total > 0,
             "slipping": any(st.slipping for st in self._partners.values()), "rendered": True,
         }
 
     def _flat_frame(self, fn_total, ft_total) -> dict:
-        rgb = self.optics.finish(self.optics.background, self.markers.rest_mask)
+        rgb = self.optics.flat_frame()
         return {
             "rgb": rgb, "indentation": self._zero_ind.copy(), "marker_disp": self._zero_disp.copy(),
-            "markers": self.markers.rest.copy(), "markers_rest": self.markers.rest,
+            "markers": self.markers.rest.copy(), "markers_rest": self.markers.rest.copy(),
             "normal_force": fn_total, "shear_force": ft_total, "contact": False, "slipping": False,
             "rendered": False,
         }
