@@ -216,3 +216,24 @@ def test_tmc_video_bad_input_is_one_line_error(tmp_path, capsys, content):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bad.mp4" in err and "Traceback" not in err
     assert not (tmp_path / "o.mp4").exists()
+
+
+def test_tmc_analysis_quick_writes_figures_and_finite_metrics(tmp_path):
+    import json
+    import math
+
+    pytest.importorskip("vitacbullet.tactile.probe")
+    from vitacbullet.cli import main
+
+    assert main(["tmc-analysis", "--out", str(tmp_path), "--quick", "--sensor", "dense"]) == 0
+    for f in ("fig2a_dense.png", "fig2b_dense.png", "fig2c_dense.png", "metrics.json"):
+        assert (tmp_path / f).stat().st_size > 1000 or f == "metrics.json"
+    m = json.loads((tmp_path / "metrics.json").read_text())["sensors"]["dense"]
+    values = [*m["contact_state_accuracy"].values(), *m["making_vs_releasing_accuracy"].values(),
+              m["force_correlation"]["pearson_r"], m["force_correlation"]["spearman_rho"],
+              m["sliding_sign_separation"]["fraction"],
+              *(m["flow_epe_px"][k][r] for k in ("cumulative", "transient") for r in ("contact", "overall"))]
+    assert all(isinstance(v, float) and math.isfinite(v) for v in values), values
+    assert set(m["contact_state_accuracy"]) >= {"raw", "cumulative", "tmc"}
+    assert all(0.0 <= v <= 1.0 for v in m["contact_state_accuracy"].values())
+    assert set(m["claims"]) and all(isinstance(c["met"], bool) for c in m["claims"].values())
