@@ -58,6 +58,36 @@ def test_depth_camera_is_orthographic_exact_and_sees_only_the_slab():
         c.disconnect()
 
 
+def test_fine_meshes_render_the_true_surface(tmp_path):
+    from vitacbullet.tactile.shapes import cylinder_mesh, sphere_mesh, write_obj
+    c = bullet_client.BulletClient(connection_mode=p.DIRECT)
+    try:
+        h, w = HW
+        px = PAD[0] / w
+        cam = DepthCamera(HW, PAD, depth_window=0.0035)
+        rr, cc = np.mgrid[0:h, 0:w]
+        X, Y = (cc + 0.5 - w / 2) * px, (rr + 0.5 - h / 2) * px
+        R, d = 0.008, 0.0015
+        write_obj(sphere_mesh(R, 48), tmp_path / "s.obj")
+        vis = c.createVisualShape(p.GEOM_MESH, fileName=str(tmp_path / "s.obj"))
+        body = c.createMultiBody(0, -1, vis, basePosition=[0, 0, R - d])
+        z, _ = cam.render(c, np.eye(4), {(body, -1)})
+        z_true = (R - d) - np.sqrt(np.clip(R * R - X ** 2 - Y ** 2, 0, None))
+        inside = z_true < -1e-4
+        assert np.isfinite(z[inside]).all() and np.abs(z - z_true)[inside].max() < 3e-5
+        c.removeBody(body)
+        # a cylinder along y: the primitive visual would be ~0.9 mm too fat, the mesh is right
+        vis = c.createVisualShape(p.GEOM_MESH, visualFrameOrientation=p.getQuaternionFromEuler([np.pi / 2, 0, 0]),
+                                  **cylinder_mesh(0.003, 0.03))
+        body = c.createMultiBody(0, -1, vis, basePosition=[0, 0, 0.003 - d])
+        z, _ = cam.render(c, np.eye(4), {(body, -1)})
+        z_true = (0.003 - d) - np.sqrt(np.clip(0.003 ** 2 - X ** 2, 0, None))
+        inside = z_true < -1e-4
+        assert np.abs(z - z_true)[inside].max() < 3e-5 and np.isnan(z[z_true > 1e-4]).all()
+    finally:
+        c.disconnect()
+
+
 def _static_box(c, T, he):
     from scipy.spatial.transform import Rotation
     col = c.createCollisionShape(p.GEOM_BOX, halfExtents=[he] * 3)

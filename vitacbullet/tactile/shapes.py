@@ -73,3 +73,13 @@ def box_ring_mesh(outer: float, inner: float, height: float, segments: int = 64)
         tris += [[ob[j], ib[k], ob[k]], [ob[j], ib[j], ib[k]]]      # bottom, facing -z
         tris += [[ot[j], ot[k], it[k]], [ot[j], it[k], it[j]]]      # top, facing +z
     return _mesh(verts, tris)
+
+
+def write_obj(mesh: dict, path) -> None:
+    """Write a mesh from this module as a Wavefront OBJ (for a URDF ``<mesh filename=...>`` visual)."""
+    from vitacbullet.io import write_bytes_atomic
+
+    v = np.asarray(mesh["vertices"], float)
+    f = np.asarray(mesh["indices"], int).reshape(-1, 3) + 1
+    lines = [f"v {a:.7g} {b:.7g} {c:.7g}" for a, b, c in v] + [f"f {a} {b} {c}" for a, b, c in f]
+    write_bytes_atomic(path, ("\n".join(lines) + "\n").encode())
