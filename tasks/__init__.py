@@ -27,8 +27,18 @@ def available_tasks() -> list:
     return out
 
 
-def make_task(name: str):
+def task_class(name: str):
     check_choice("task", name, list(TASKS))
     check_choice("task (available in this version)", name, available_tasks())
     mod, cls = TASK_CLASSES[name].split(":")
-    return getattr(importlib.import_module(f"vitacbullet.tasks.{mod}"), cls)()
+    return getattr(importlib.import_module(f"vitacbullet.tasks.{mod}"), cls)
+
+
+def make_task(name: str):
+    return task_class(name)()
+
+
+def failure_names(task) -> tuple:
+    """Failure codes as stored in tensors: 0 = none, then the task's reasons, then "timeout"."""
+    cls = task_class(task) if isinstance(task, str) else task
+    return ("",) + tuple(cls.failures) + ("timeout",)

@@ -147,3 +147,26 @@ def test_create_close_cycles_leak_nothing():
     gc.collect()
     assert not any(pybullet.isConnected(physicsClientId=c) for c in ids)
     assert rss_mb() - start < 60, "100 create/close cycles grew memory"
+
+
+def _small_env(**kw):
+    from vitacbullet.envs import make_env
+
+    return make_env("whiteboard_erasing", tmc=True, expert=True, **SMALL, **kw)
+
+
+def test_make_env_inside_parallel_env():
+    from torchrl.envs import ParallelEnv
+
+    penv = ParallelEnv(2, _small_env, mp_start_method="fork")
+    try:
+        penv.set_seed(11)
+        from vitacbullet.envs.expert import ExpertPolicy
+
+        td = penv.rollout(4, ExpertPolicy())
+        assert td.batch_size == (2, 4)
+        assert td["next", "tmc", "left"].shape == (2, 4, 30, 40)
+        # two workers, two different seeds: different initial states
+        assert not torch.equal(td["privileged", "eraser_pose"][0, 0], td["privileged", "eraser_pose"][1, 0])
+    finally:
+        penv.close()

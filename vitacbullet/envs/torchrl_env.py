@@ -15,8 +15,14 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from vitacbullet.envs.base import VitacEnv
+from vitacbullet.tasks import failure_names
 
-_SMALL = 64  # privileged entries with more elements than this are "large"
+_SMALL = 64
+
+
+def episode_seed(seed: int, attempt: int) -> int:
+    """The env seed of demo/eval episode ``attempt`` of a run seeded ``seed`` (independent streams)."""
+    return int(np.random.SeedSequence([int(seed), int(attempt)]).generate_state(1)[0])  # privileged entries with more elements than this are "large"
 
 
 def _bool_spec():
@@ -24,10 +30,17 @@ def _bool_spec():
 
 
 class VitacTorchEnv(EnvBase):
-    def __init__(self, task: str = "whiteboard_erasing", full_privileged: bool = False, device="cpu", **env_kwargs):
+    def __init__(self, task: str = "whiteboard_erasing", full_privileged: bool = False, device="cpu",
+                 attempt_schedule: dict | None = None, **env_kwargs):
+        """``attempt_schedule = {"seed": S, "first": w, "stride": W, "skip": [...]}`` makes reset number j use
+        episode attempt ``first + j*stride`` (skipping finished ones) seeded by ``episode_seed(S, attempt)``:
+        each demo attempt is reproducible on its own, whatever the worker count or a resume."""
         super().__init__(device=device, batch_size=torch.Size([]))
         self.gym_env = VitacEnv(task, **env_kwargs)
-        self.failures = ("",) + tuple(getattr(self.gym_env.task, "failures", ())) + ("timeout",)
+        self._schedule = None if attempt_schedule is None else dict(attempt_schedule)
+        self._next_attempt = None if attempt_schedule is None else int(attempt_schedule["first"])
+        self._attempt = -1
+        self.failures = failure_names(type(self.gym_env.task))
         self._seed, self._pending_seed = None, None
         # one reset discovers the privileged fields and their shapes
         _, info = self.gym_env.reset(seed=0)
@@ -41,9 +54,10 @@ class VitacTorchEnv(EnvBase):
             stage=Composite({s: _bool_spec() for s in self.gym_env.task.stages}),
             success=_bool_spec(),
             failure=Categorical(len(self.failures), shape=(), dtype=torch.int64),
-            privileged=Composite({k: Unbounded(shape=np.asarray(info["privileged"][k]).shape,
-                                               dtype=self._dtype(info["privileged"][k]))
-                                  for k in self._priv_keys}),
+            privileged=Composite({**{k: Unbounded(shape=np.asarray(info["privileged"][k]).shape,
+                                                  dtype=self._dtype(info["privileged"][k]))
+                                     for k in self._priv_keys},
+                                  "attempt": Unbounded(shape=(), dtype=torch.int64)}),
         )
         self.observation_spec = obs
         a = self.gym_env.action_space
@@ -65,11 +79,11 @@ class VitacTorchEnv(EnvBase):
 
     def _obs_td(self, obs, info) -> dict:
         failure = info["failure"]
-        if failure not in self.failures:
-            self.failures = self.failures  # an undeclared reason is a task bug: say which
+        if failure not in self.failures:  # an undeclared reason is a task bug: say which
             raise RuntimeError(f"task {self.task.name} reported undeclared failure {failure!r}")
         priv = {k: torch.as_tensor(np.asarray(info["privileged"][k]), dtype=self._dtype(info["privileged"][k]))
                 for k in self._priv_keys}
+        priv["attempt"] = torch.tensor(self._attempt, dtype=torch.int64)
         return {
             "pixels": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in obs["pixels"].items()},
             "tactile": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in obs["tactile"].items()},
@@ -82,6 +96,13 @@ class VitacTorchEnv(EnvBase):
 
     def _reset(self, tensordict=None, **kwargs):
         seed, self._pending_seed = self._pending_seed, None
+        if self._schedule is not None:
+            skip = set(self._schedule.get("skip", ()))
+            while self._next_attempt in skip:
+                self._next_attempt += self._schedule["stride"]
+            self._attempt = self._next_attempt
+            self._next_attempt += self._schedule["stride"]
+            seed = episode_seed(self._schedule["seed"], self._attempt)
         obs, info = self.gym_env.reset(seed=seed, options=kwargs.get("options"))
         f = torch.zeros(1, dtype=torch.bool)
         return TensorDict({**self._obs_td(obs, info), "done": f, "terminated": f.clone(), "truncated": f.clone()}, [])

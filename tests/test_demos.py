@@ -1,0 +1,86 @@
+"""Demonstration recording: collectors -> memmap dataset, determinism, resume after a kill, bad input."""
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from vitacbullet.data.demos import DemoRecorder
+from vitacbullet.errors import VitacError
+
+KW = dict(camera_hw=(24, 24), tactile_hw=(18, 24))
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos") / "wb"
+    meta = DemoRecorder("whiteboard_erasing", 2, out, seed=3, env_kwargs=KW, progress=False).run()
+    return out, meta
+
+
+def test_dataset_follows_the_contract(recorded):
+    out, meta = recorded
+    td = TensorDict.load_memmap(out / "data")
+    assert meta["episodes"] == 2 and meta["frames"] == td.shape[0]
+    assert set(td["episode"].unique().tolist()) == {0, 1}
+    for key in [("pixels", "third"), ("tactile", "left"), ("tmc", "right"), "proprio", "action", "step",
+                ("stage", "whole_task")]:
+        assert key in td.keys(True), key
+    assert td["tmc", "left"].dtype == torch.float32 and td["tmc", "left"].shape[1:] == (18, 24)
+    # only successful episodes are kept: the last frame of each episode reached the whole task
+    for e in (0, 1):
+        m = td["episode"] == e
+        assert td["stage", "whole_task"][m][-1] and td["step"][m][0] == 0
+        # TMC is zero on an episode's first frame (T0 is the reference)
+        assert torch.count_nonzero(td["tmc", "left"][m][0]) == 0
+    assert 0 < meta["expert_success_rate"] <= 1 and meta["attempted"] >= 2
+    assert not (out / "episodes").exists()  # per-episode folders are folded into data/
+
+
+def test_two_workers_give_byte_identical_data(recorded, tmp_path):
+    out, _ = recorded
+    DemoRecorder("whiteboard_erasing", 2, tmp_path / "w2", seed=3, workers=2, env_kwargs=KW, progress=False).run()
+    a, b = TensorDict.load_memmap(out / "data"), TensorDict.load_memmap(tmp_path / "w2" / "data")
+    assert a.shape == b.shape
+    for k in a.keys(True, True):
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_existing_output_needs_resume(recorded):
+    out, _ = recorded
+    with pytest.raises(VitacError, match="new --out"):
+        DemoRecorder("whiteboard_erasing", 2, out, seed=3, env_kwargs=KW, progress=False)
+
+
+def test_resume_after_kill_keeps_finished_episodes(recorded, tmp_path):
+    out_ref, _ = recorded
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "vitacbullet.cli", "demos", "--task", "whiteboard_erasing", "--episodes", "2",
+           "--out", str(out), "--seed", "3", "--camera-hw", "24", "24", "--tactile-hw", "18", "24", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((out / "attempts").glob("*.json")):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = sorted(p.name for p in (out / "attempts").glob("*.json"))
+    assert first, "no attempt finished before the kill"
+    assert not (out / "data").exists()
+    r = subprocess.run(cmd[:-1] + ["--resume", "--no-progress"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    summary = next(line for line in r.stdout.splitlines() if line.startswith("{"))
+    assert json.loads(summary)["episodes"] == 2
+    assert "expected size on disk" in r.stdout
+    a, b = TensorDict.load_memmap(out_ref / "data"), TensorDict.load_memmap(out / "data")
+    for k in a.keys(True, True):
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_bad_arguments_are_one_line_errors(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "vitacbullet.cli", "demos", "--task", "juggling", "--episodes", "1",
+                        "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert r.returncode == 2 and "unknown task 'juggling'" in r.stderr and "Traceback" not in r.stderr

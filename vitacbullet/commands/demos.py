@@ -1,0 +1,47 @@
+"""``vitacbullet demos``: record scripted-expert demonstrations into a memmap dataset."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "record expert demonstrations (torchrl collectors) into DIR/data + DIR/meta.json"
+
+
+def add_arguments(p):
+    p.add_argument("--task", required=True, help="tube_collection | lightbulb_insertion | whiteboard_erasing | pencil_sharpening")
+    p.add_argument("--episodes", type=int, default=None, help="successful episodes to keep (default: the paper's count)")
+    p.add_argument("--out", required=True, type=Path, help="dataset directory")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="collector worker processes")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted recording in --out")
+    p.add_argument("--flows", action="store_true", help="also store cumulative/transient flows (for the cumulative ablation)")
+    p.add_argument("--camera-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
+    p.add_argument("--tactile-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
+    p.add_argument("--lighting", default="none", help="lighting randomization during recording")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def env_kwargs_from(args) -> dict:
+    kw = {}
+    if args.camera_hw:
+        kw["camera_hw"] = tuple(args.camera_hw)
+    if args.tactile_hw:
+        kw["tactile_hw"] = tuple(args.tactile_hw)
+    if getattr(args, "lighting", "none") != "none":
+        kw["lighting"] = args.lighting
+    return kw
+
+
+def run(args) -> int:
+    from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
+    from vitacbullet.tasks import task_class
+
+    task_class(args.task)
+    n = args.episodes or DEFAULT_EPISODES[args.task]
+    rec = DemoRecorder(args.task, n, args.out, seed=args.seed, workers=args.workers, resume=args.resume,
+                       flows=args.flows, env_kwargs=env_kwargs_from(args), progress=not args.no_progress)
+    meta = rec.run()
+    summary = {k: meta[k] for k in ("task", "episodes", "frames", "expert_success_rate", "attempted")}
+    print(json.dumps(summary))
+    print(f"wrote {args.out / 'data'} and {args.out / 'meta.json'}")
+    return 0
