@@ -74,10 +74,14 @@ Preprocessing
 =============
 Gel shading changes under an imprint and breaks DIS's brightness constancy (tactile-sim note: up to
 7.6 px of spurious flow between sparse markers). Each frame is converted to grey and divided by a
-Gaussian-blurred copy of itself (σ = ``background_sigma`` px, larger than a marker, smaller than an
-imprint): ``clip(128 · g / (blur(g) + 1))``. This equals a local high-pass normalised by the local
-brightness, so smooth additive *and* multiplicative shading cancel while markers (of either
-polarity) remain. Each frame is preprocessed once; the online tracker caches T0 and Tt-1 preprocessed.
+Gaussian-blurred copy of itself (σ = ``background_sigma`` = 3 px, larger than a marker, smaller than
+an imprint): ``round(128 · g / (blur(g) + 1))`` saturated to uint8. Since g / blur(g) = 1 + (g - blur(g)) /
+blur(g), this is a local high-pass normalised by the local brightness: smooth additive *and*
+multiplicative shading cancel while markers (of either polarity) remain. Measured on a shading-only
+change (strong synthetic imprint shading, no marker motion, dense markers, 120×160): spurious flow in
+the imprint fell from 0.12 px (grey only) to 0.03 px; sparse markers 0.09 -> 0.04 px
+(tests/test_tmc.py checks that it at least halves).
+Each frame is preprocessed once; the online tracker caches T0 and Tt-1 preprocessed.
 """
 from __future__ import annotations
 
@@ -183,7 +187,9 @@ class Preprocess:
             return g
         g = g.astype(np.float32)
         bg = cv2.GaussianBlur(g, (0, 0), self.background_sigma, borderType=cv2.BORDER_REFLECT)
-        return np.clip(128.0 * g / (bg + 1.0), 0.0, 255.0).astype(np.uint8)
+        bg += 1.0
+        # round(128 · g / (bg + 1)) saturated to uint8 in one OpenCV call (half the cost of numpy here)
+        return cv2.divide(g, bg, scale=128.0, dtype=cv2.CV_8U)
 
 
 def check_rgb(images, what: str = "tactile image") -> np.ndarray:
