@@ -12,14 +12,12 @@ from tensordict import TensorDict
 from vitacbullet.data.demos import DemoRecorder
 from vitacbullet.errors import VitacError
 
-KW = dict(camera_hw=(24, 24), tactile_hw=(18, 24))
+from conftest import DEMO_KW as KW
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demos") / "wb"
-    meta = DemoRecorder("whiteboard_erasing", 2, out, seed=3, env_kwargs=KW, progress=False).run()
-    return out, meta
+def recorded(tiny_demos):
+    return tiny_demos
 
 
 def test_dataset_follows_the_contract(recorded):

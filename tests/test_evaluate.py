@@ -1,0 +1,56 @@
+"""Evaluation: fixed seeds, per-stage Wilson CIs, videos, every lighting/variation mode, resume, bad input."""
+import json
+
+import pytest
+
+from vitacbullet.algorithms.evaluation import evaluate
+from vitacbullet.algorithms.stats import wilson_interval
+from vitacbullet.errors import VitacError
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(7, 15)
+    assert abs(lo - 0.2481) < 1e-3 and abs(hi - 0.6988) < 1e-3
+    assert wilson_interval(0, 15)[0] == 0.0 and wilson_interval(15, 15)[1] == 1.0
+
+
+def test_eval_writes_results_video_and_is_deterministic(tiny_checkpoint, tmp_path):
+    a = evaluate(tiny_checkpoint, 3, tmp_path / "a", video=1, workers=2, max_steps=8, progress=False)
+    b = evaluate(tiny_checkpoint, 3, tmp_path / "b", workers=1, max_steps=8, progress=False)
+    assert a["episodes"] == 3 and set(a["stages"]) == {"grasp_eraser", "first_erase", "second_erase", "whole_task"}
+    for s in a["stages"].values():
+        assert 0.0 <= s["ci95"][0] <= s["success"] <= s["ci95"][1] <= 1.0
+    assert all(e["failure"] == "timeout" and e["steps"] == 8 for e in a["per_episode"])
+    # same seeds -> same outcomes, whatever the worker count
+    assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
+    assert a["seeds"] == b["seeds"] and len(set(a["seeds"])) == 3
+    assert (tmp_path / "a" / "videos" / "episode_000.mp4").stat().st_size > 1000
+    assert "whole_task" in (tmp_path / "a" / "results.md").read_text()
+    json.loads((tmp_path / "a" / "results.json").read_text())
+
+
+@pytest.mark.parametrize("lighting,variation", [("uniform", "none"), ("nonuniform", "none"),
+                                                ("temporal", "none"), ("none", "object")])
+def test_every_condition_runs(tiny_checkpoint, tmp_path, lighting, variation):
+    r = evaluate(tiny_checkpoint, 1, tmp_path, lighting=lighting, variation=variation, max_steps=3, progress=False)
+    assert r["lighting"] == lighting and r["variation"] == variation and r["episodes"] == 1
+
+
+def test_resume_keeps_finished_episodes(tiny_checkpoint, tmp_path):
+    evaluate(tiny_checkpoint, 2, tmp_path, max_steps=4, progress=False)
+    first = (tmp_path / "episodes" / "0000.json").stat().st_mtime_ns
+    with pytest.raises(VitacError, match="--resume"):
+        evaluate(tiny_checkpoint, 3, tmp_path, max_steps=4, progress=False)
+    r = evaluate(tiny_checkpoint, 3, tmp_path, max_steps=4, resume=True, progress=False)
+    assert r["episodes"] == 3
+    assert (tmp_path / "episodes" / "0000.json").stat().st_mtime_ns == first
+
+
+def test_checkpoint_from_another_task_is_refused(tiny_checkpoint, tmp_path):
+    with pytest.raises(VitacError, match="trained on 'whiteboard_erasing'"):
+        evaluate(tiny_checkpoint, 1, tmp_path, task="tube_collection", progress=False)
+
+
+def test_missing_checkpoint_is_a_clear_error(tmp_path):
+    with pytest.raises(VitacError):
+        evaluate(tmp_path / "nope", 1, tmp_path / "out", progress=False)

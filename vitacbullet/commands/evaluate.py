@@ -1,0 +1,35 @@
+"""``vitacbullet eval``: closed-loop evaluation of a checkpoint with per-stage success and Wilson CIs."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+HELP = "evaluate a checkpoint in its task: results.json / results.md with per-stage success, MP4 videos"
+
+
+def add_arguments(p):
+    p.add_argument("--checkpoint", required=True, type=Path, help="run or checkpoint directory (from `train`)")
+    p.add_argument("--episodes", type=int, default=15)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--lighting", default="none", help="none | uniform | nonuniform | temporal")
+    p.add_argument("--variation", default="none", help="none | object")
+    p.add_argument("--video", type=int, default=0, metavar="K", help="write MP4s of the first K episodes")
+    p.add_argument("--workers", type=int, default=1, help="env processes (torchrl ParallelEnv)")
+    p.add_argument("--seed", type=int, default=0, help="selects the fixed list of episode seeds")
+    p.add_argument("--task", default=None, help="defaults to the checkpoint's task; another one is an error")
+    p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's)")
+    p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    from vitacbullet.algorithms.evaluation import evaluate
+
+    s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
+                 video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
+                 progress=not args.no_progress, max_steps=args.max_steps, task=args.task)
+    print((args.out / "results.md").read_text())
+    print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
+    print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"
+                                                   if s["videos"] else ""))
+    return 0
