@@ -64,7 +64,7 @@ class ACTConfig:
 
 
 MODEL_PRESETS = {
-    "tiny": dict(hidden=32, ffn=64, heads=2, enc_layers=1, dec_layers=2, vae_enc_layers=1, latent_dim=8,
+    "tiny": dict(hidden=64, ffn=128, heads=2, enc_layers=1, dec_layers=2, vae_enc_layers=1, latent_dim=8,
                  chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), resnet_width=8),
     "cpu": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
                 chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), resnet_width=16),

@@ -56,6 +56,11 @@ class MoTLayer(nn.Module):
         self.norm_attn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
         self.norm_ffn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
         self.drop = nn.Dropout(dropout)
+        for proj in self.in_proj:  # the same init as nn.MultiheadAttention (the dense layer)
+            nn.init.xavier_uniform_(proj.weight)
+            nn.init.zeros_(proj.bias)
+        for proj in self.out_proj:
+            nn.init.zeros_(proj.bias)
 
     def forward(self, x, pos, segments, key_padding_mask=None):
         assert len(segments) == len(self.in_proj), "one (start, end) segment per modality"
@@ -126,8 +131,17 @@ class FusionEncoder(nn.Module):
         else:
             raise ValueError(f"unknown encoder kind {kind!r}")
         self.layers = nn.ModuleList(mk() for _ in range(layers))
+        # The paper form never normalizes the residual stream; a final LayerNorm (per modality for MoT,
+        # per stream for cross-attention) bounds the memory the decoder attends to, as pre-norm
+        # transformers do. Without it ViTacMotor plateaued on the overfit test (see README notes).
+        n_final = {"detr": 0, "concat": 1, "mot": n_modalities, "cross_attn": 2}[kind]
+        self.final_norm = nn.ModuleList(nn.LayerNorm(d) for _ in range(n_final))
 
     def forward(self, x, pos, segments=None, key_padding_mask=None):
         for layer in self.layers:
             x = layer(x, pos, segments, key_padding_mask)
+        if len(self.final_norm) == 1:
+            return self.final_norm[0](x)
+        if len(self.final_norm) > 1:
+            x = torch.cat([n(x[:, a:b]) for n, (a, b) in zip(self.final_norm, segments)], 1)
         return x

@@ -132,7 +132,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     gen = torch.Generator().manual_seed(seed + 1)
     sampler = ChunkSampler(train_td, spec, int(hp["batch_size"]), gen)
     params = model.param_groups() if hasattr(model, "param_groups") else model.parameters()
-    opt = torch.optim.AdamW(params, lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]))
+    opt = torch.optim.AdamW(params, lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(int(hp["warmup_steps"]), total))
     start = 0
     if state is not None:

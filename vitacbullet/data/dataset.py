@@ -47,6 +47,7 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
     if not (data_dir / "meta.json").exists():
         raise VitacError(f"dataset memmap {data_dir} is missing (no {data_dir / 'meta.json'}); "
                          "re-record the dataset with `vitacbullet demos`")
+    _check_memmap_files(data_dir)
     try:
         td = TensorDict.load_memmap(data_dir)
     except Exception as e:  # tensordict raises many types for a damaged memmap
@@ -56,7 +57,6 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
         if k not in td.keys():
             raise VitacError(f"dataset {data_dir} has no {k!r} entry; it does not follow the dataset contract "
                              "(DATASET.md); re-record it")
-    _check_readable(td, data_dir)
     frames = meta.get("frames")
     if frames is not None and int(frames) != td.batch_size[0]:
         raise VitacError(f"dataset {path}: meta.json says {frames} frames but {data_dir} holds "
@@ -69,15 +69,32 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
     return td, meta
 
 
-def _check_readable(td: TensorDict, data_dir: Path) -> None:
-    """Touch the last element of every memmap so a truncated file fails here, not mid-training."""
-    for k in td.keys(include_nested=True, leaves_only=True):
-        try:
-            t = td.get(k)
-            _ = t[-1].clone() if t.shape[0] else None
-        except Exception as e:
-            raise VitacError(f"dataset memmap {data_dir / ('/'.join(k) if isinstance(k, tuple) else k)}.memmap is "
-                             f"corrupt or truncated ({type(e).__name__}); re-record the dataset") from None
+def _check_memmap_files(data_dir: Path) -> None:
+    """Check each memmap file's size against tensordict's meta.json BEFORE loading: loading re-extends a
+    truncated file with zeros (verified), which would silently train on blank frames."""
+    import os
+
+    meta_file = data_dir / "meta.json"
+    meta = read_json(meta_file, what="dataset memmap metadata")
+    for name, entry in meta.items():
+        if not isinstance(entry, dict):
+            continue
+        if entry.get("type") == "TensorDict" or (data_dir / name / "meta.json").exists() and "shape" not in entry:
+            _check_memmap_files(data_dir / name)
+        elif "shape" in entry and "dtype" in entry:
+            f = data_dir / f"{name}.memmap"
+            try:
+                itemsize = getattr(torch, str(entry["dtype"]).replace("torch.", "")).itemsize
+                numel = 1
+                for n in entry["shape"]:
+                    numel *= int(n)
+            except (AttributeError, TypeError, ValueError):
+                raise VitacError(f"dataset memmap metadata {meta_file} is corrupt (entry {name!r}); "
+                                 "re-record the dataset") from None
+            have = os.path.getsize(f) if f.exists() else None
+            if have is None or have < numel * itemsize:
+                raise VitacError(f"dataset memmap {f} is truncated or missing ({have} of {numel * itemsize} "
+                                 "bytes); re-record the dataset")
 
 
 def dataset_info(td: TensorDict, meta: dict) -> dict:

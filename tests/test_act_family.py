@@ -1,0 +1,188 @@
+"""ACT*, ACT+T, TactileACT and ViTacMotor: learning, loss semantics, options, executors, act()."""
+import pytest
+import torch
+from tensordict import TensorDict
+
+from vitacbullet.algorithms.checkpoint import load_policy
+from vitacbullet.algorithms.executor import ChunkQueue, TemporalEnsemble, exp_weights
+from vitacbullet.algorithms.modeling_act import ACTPolicy
+from vitacbullet.algorithms.training import train
+from vitacbullet.data.dataset import action_chunks, dataset_info, load_dataset
+from vitacbullet.data.synthetic import write_synthetic_dataset
+from vitacbullet.errors import VitacError
+
+
+@pytest.fixture(scope="module")
+def one_episode(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("d") / "one", episodes=1, steps=20, flows=True)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("d") / "small", episodes=2, steps=8, flows=True)
+
+
+def l1_at_inference(policy, td):
+    """Normalized L1 of z=0 predictions over every frame's valid chunk entries, and of predicting the mean."""
+    chunk, pad = action_chunks(td["action"].clone(), td["episode"].clone(), policy.cfg.chunk_size)
+    policy.eval()
+    with torch.no_grad():
+        pred, _, _ = policy(td.clone())
+    target, valid = policy.action_norm(chunk), (~pad)[..., None].float()
+    denom = valid.sum() * target.shape[-1]
+    return float(((pred - target).abs() * valid).sum() / denom), float((target.abs() * valid).sum() / denom)
+
+
+def _fit(name, data, out, steps, **options):
+    torch.set_num_threads(1)
+    train(name, data, out, preset="tiny", steps=steps, options=options, progress=False)
+    policy = load_policy(out)
+    td, _ = load_dataset(data)
+    return l1_at_inference(policy, td)
+
+
+# A policy that ignores its inputs can at best predict the mean normalized action (L1 ≈ 0.8 here); the
+# overfit bound 0.15× that is far below anything reachable without using the observations. Measured at
+# 300 tiny steps: 0.02-0.09× over seeds (shared 2-core machine; the seed below is fixed).
+@pytest.mark.parametrize("name", ["act", "vitacmotor"])
+def test_overfits_one_episode(name, one_episode, tmp_path):
+    l1, mean_l1 = _fit(name, one_episode, tmp_path / name, steps=300)
+    assert l1 < 0.15 * mean_l1, (l1, mean_l1)
+
+
+# the other variants: a short run must already beat the mean predictor clearly (measured ≈ 0.6-0.77× at 50 steps)
+@pytest.mark.parametrize("name,options", [("act_t", {}), ("tactile_act", {}), ("vitacmotor", {"fusion": "concat"}),
+                                          ("vitacmotor", {"fusion": "cross_attn"}),
+                                          ("act", {"tactile_repr": "cumulative"}), ("act", {"tactile_repr": "tmc"})])
+def test_variants_learn(name, options, one_episode, tmp_path):
+    l1, mean_l1 = _fit(name, one_episode, tmp_path / "run", steps=50, **options)
+    assert l1 < 0.85 * mean_l1, (l1, mean_l1)
+
+
+def _policy(small, name="vitacmotor", **options):
+    td, meta = load_dataset(small)
+    torch.manual_seed(0)
+    p = ACTPolicy.from_dataset(name, "tiny", dataset_info(td, meta), options)
+    p.fit_stats(td)
+    return p, td
+
+
+def test_tactile_inputs_reach_the_actions(small):
+    for name, options, uses_tactile in (("act", {}, False), ("act_t", {}, True), ("tactile_act", {}, True),
+                                        ("vitacmotor", {}, True), ("vitacmotor", {"tactile_repr": "none"}, False)):
+        p, td = _policy(small, name, **options)
+        obs = td[:4].clone()
+        a = p.predict_chunk(obs)
+        obs2 = obs.clone()
+        obs2["tactile", "left"] = 255 - obs2["tactile", "left"]
+        obs2["tmc", "left"] = obs2["tmc", "left"] + 3.0
+        changed = not torch.allclose(a, p.predict_chunk(obs2))
+        assert changed == uses_tactile, (name, options)
+
+
+def test_vitacmotor_modalities_and_tokens(small):
+    p, _ = _policy(small)
+    assert p.modalities == ["p", "I", "T", "Corr"] and p.encoder.kind == "mot"
+    assert len(p.encoder.layers[0].in_proj) == 4
+    p, _ = _policy(small, fusion="cross_attn", tactile_repr="cumulative")
+    assert p.config["obs_keys"][-1] == "flow/right/cumulative" and p.encoder.kind == "cross_attn"
+    p, _ = _policy(small, "act_t")
+    assert "tactile" not in p.token_proj  # ACT+T concatenates pooled tactile features, no tactile tokens
+
+
+def test_loss_ignores_padded_entries_and_kl_is_summed(small):
+    p, td = _policy(small)
+    p.eval()  # z = mu, no dropout: deterministic
+    chunk, pad = action_chunks(td["action"].clone(), td["episode"].clone(), p.cfg.chunk_size)
+    idx = torch.nonzero(pad.any(1)).flatten()[:4]
+    batch = td[idx].clone()
+    batch["action_chunk"], batch["action_is_pad"] = chunk[idx].clone(), pad[idx]
+    l_a = p.loss(batch)
+    batch["action_chunk"][pad[idx]] = 1e3  # garbage where padded: masked in the CVAE encoder and the L1
+    l_b = p.loss(batch)
+    torch.testing.assert_close(l_a["loss_l1"], l_b["loss_l1"])
+    torch.testing.assert_close(l_a["loss_kl"], l_b["loss_kl"])
+    torch.testing.assert_close(l_a["loss_kl"], p.cfg.beta * l_a["kl"])
+    mu, logvar = p._encode_latent(p.proprio_norm(batch["proprio"]), p.action_norm(batch["action_chunk"]),
+                                  batch["action_is_pad"])
+    kl = sum(-0.5 * (1 + lv - m ** 2 - lv.exp()).sum() for m, lv in zip(mu, logvar)) / len(mu)
+    torch.testing.assert_close(l_a["kl"], kl)
+
+
+def test_decoder_semantics_flag(small):
+    p, td = _policy(small, "act", decoder_semantics="first_layer_only")
+    obs = td[:3].clone()
+    a = p.predict_chunk(obs)
+    with torch.no_grad():
+        p.decoder[-1].ffn[0].weight.add_(torch.randn_like(p.decoder[-1].ffn[0].weight))
+    assert torch.allclose(a, p.predict_chunk(obs))  # layers after the first are ignored (original ACT)
+    q, _ = _policy(small, "act")
+    b = q.predict_chunk(obs)
+    with torch.no_grad():
+        q.decoder[-1].ffn[0].weight.add_(torch.randn_like(q.decoder[-1].ffn[0].weight))
+    assert not torch.allclose(b, q.predict_chunk(obs))
+    assert q.config["decoder_semantics"] == "all_layers"
+
+
+def test_bad_options_are_clear_errors(small):
+    with pytest.raises(VitacError, match="fusion applies to vitacmotor"):
+        _policy(small, "act", fusion="mot")
+    with pytest.raises(VitacError, match="tactile-repr 'tmc' is not available for act_t"):
+        _policy(small, "act_t", tactile_repr="tmc")
+    with pytest.raises(VitacError, match="unknown option 'hiden'"):
+        _policy(small, "act", hiden=3)
+    with pytest.raises(VitacError, match="unknown fusion"):
+        _policy(small, "vitacmotor", fusion="sum")
+
+
+def test_cumulative_needs_flows(tmp_path):
+    p = write_synthetic_dataset(tmp_path / "noflow", episodes=1, steps=5, camera_hw=(16, 16), tactile_hw=(12, 16))
+    td, meta = load_dataset(p)
+    with pytest.raises(VitacError, match="flow/left/cumulative.*--flows"):
+        ACTPolicy.from_dataset("act", "tiny", dataset_info(td, meta), {"tactile_repr": "cumulative"})
+
+
+def test_temporal_ensemble_weights_oldest_first():
+    ens = TemporalEnsemble(chunk_size=3, coeff=0.5)
+    calls = iter([torch.tensor([[[0.0], [1.0], [2.0]]]), torch.tensor([[[10.0], [11.0], [12.0]]]),
+                  torch.tensor([[[20.0], [21.0], [22.0]]])])
+    assert ens(1, lambda rows: next(calls)).item() == 0.0
+    w = exp_weights(2, 0.5)  # predictions for step 1: 1.0 (oldest), 10.0
+    torch.testing.assert_close(ens(1, lambda rows: next(calls)), (w[0] * 1 + w[1] * 10).reshape(1, 1))
+    w = exp_weights(3, 0.5)  # step 2: 2.0 (oldest), 11.0, 20.0
+    torch.testing.assert_close(ens(1, lambda rows: next(calls)), (w[0] * 2 + w[1] * 11 + w[2] * 20).reshape(1, 1))
+    assert w[0] > w[2]
+
+
+def test_chunk_queue_batches_rows_and_resets_one_row():
+    q = ChunkQueue(2)
+    queried = []
+
+    def predict(rows):
+        queried.append(rows.tolist())
+        return torch.arange(3.0).reshape(1, 3, 1).repeat(len(rows), 1, 1) + 100 * len(queried)
+
+    assert q(2, predict).flatten().tolist() == [100.0, 100.0]
+    assert q(2, predict).flatten().tolist() == [101.0, 101.0]
+    q.reset([1])
+    assert q(2, predict).flatten().tolist() == [200.0, 200.0] and queried[-1] == [0, 1]
+    q.reset([0])
+    assert q(2, predict).flatten().tolist() == [300.0, 201.0] and queried[-1] == [0]
+
+
+def test_act_batched_unbatched_and_nan(small):
+    p, td = _policy(small)
+    p.set_executor("queue", 4)
+    obs = td[:2].clone()
+    out = p.act(obs)
+    assert out["action"].shape == (2, 7)
+    p.reset()
+    single = td[0].clone()
+    assert p.act(single)["action"].shape == (7,)
+    torch.testing.assert_close(single["action"], out["action"][0])  # same first action after reset
+    bad = td[:2].clone()
+    bad["proprio"][0, 0] = float("nan")
+    with pytest.raises(VitacError, match="proprio.*NaN"):
+        p.act(bad)
+    with pytest.raises(VitacError, match="needed by this policy"):
+        p.act(TensorDict({"proprio": torch.zeros(2, 14)}, [2]))

@@ -1,0 +1,112 @@
+"""Dataset loader, episode split, precomputed chunks and the replay-buffer sampler."""
+import json
+import os
+
+import pytest
+import torch
+
+from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, action_chunks, dataset_info, history_index,
+                                      load_dataset, split_by_episode)
+from vitacbullet.data.synthetic import write_synthetic_dataset
+from vitacbullet.errors import VitacError
+
+
+@pytest.fixture(scope="module")
+def ds(tmp_path_factory):
+    # episode lengths 6, 7, 8 (vary_length)
+    return write_synthetic_dataset(tmp_path_factory.mktemp("d") / "ds", episodes=3, steps=6, camera_hw=(16, 16),
+                                   tactile_hw=(12, 16))
+
+
+def test_synthetic_dataset_follows_the_contract(ds):
+    td, meta = load_dataset(ds)
+    assert td.batch_size[0] == meta["frames"] == 6 + 7 + 8
+    assert td["pixels", "third"].dtype == torch.uint8 and td["pixels", "third"].shape[1:] == (16, 16, 3)
+    assert td["tactile", "left"].shape[1:] == (12, 16, 3) and td["tmc", "right"].dtype == torch.float32
+    assert td["proprio"].shape[1:] == (14,) and td["action"].shape[1:] == (7,)
+    assert td["step"][:7].tolist() == [0, 1, 2, 3, 4, 5, 0]
+    for k in ("task", "episodes", "frames", "seed", "sensor", "resolutions", "control_hz", "proprio_dim",
+              "action_dim", "obs_keys", "versions", "expert_success_rate", "attempted"):
+        assert k in meta
+    info = dataset_info(td, meta)
+    assert info["shapes"]["pixels/wrist"] == [16, 16, 3] and "episode" not in info["shapes"]
+
+
+def test_missing_and_corrupt_files_name_the_file(ds, tmp_path):
+    with pytest.raises(VitacError, match="does not exist"):
+        load_dataset(tmp_path / "nope")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(VitacError, match="meta.json"):
+        load_dataset(empty)
+    (empty / "meta.json").write_text("{not json")
+    with pytest.raises(VitacError, match="meta.json.*corrupt"):
+        load_dataset(empty)
+    (empty / "meta.json").write_text("{}")
+    with pytest.raises(VitacError, match="data"):
+        load_dataset(empty)
+
+
+def test_truncated_memmap_is_reported_before_loading(tmp_path):
+    p = write_synthetic_dataset(tmp_path / "t", episodes=2, steps=5, camera_hw=(16, 16), tactile_hw=(12, 16))
+    f = p / "data" / "pixels" / "third.memmap"
+    os.truncate(f, os.path.getsize(f) // 2)
+    with pytest.raises(VitacError, match=r"pixels/third\.memmap.*truncated"):
+        load_dataset(p)
+
+
+def test_frame_count_mismatch_is_reported(tmp_path):
+    p = write_synthetic_dataset(tmp_path / "m", episodes=2, steps=5, camera_hw=(16, 16), tactile_hw=(12, 16))
+    meta = json.loads((p / "meta.json").read_text())
+    meta["frames"] += 3
+    (p / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(VitacError, match="incomplete"):
+        load_dataset(p)
+
+
+def test_chunks_pad_at_episode_ends_without_spilling():
+    episode = torch.tensor([0, 0, 0, 1, 1, 1, 1])
+    action = torch.arange(7.0)[:, None]  # action value = frame index
+    chunk, is_pad = action_chunks(action, episode, chunk=3)
+    assert chunk[1, :, 0].tolist() == [1, 2, 2] and is_pad[1].tolist() == [False, False, True]
+    assert chunk[2, :, 0].tolist() == [2, 2, 2] and is_pad[2].tolist() == [False, True, True]
+    assert chunk[3, :, 0].tolist() == [3, 4, 5] and not is_pad[3].any()
+    assert is_pad[6].tolist() == [False, True, True]
+    # past offset (Diffusion Policy style): pads at episode start, never reads the previous episode
+    chunk, is_pad = action_chunks(action, episode, chunk=3, offset=-1)
+    assert chunk[3, :, 0].tolist() == [3, 3, 4] and is_pad[3].tolist() == [True, False, False]
+    assert history_index(episode, 2)[3].tolist() == [3, 3] and history_index(episode, 2)[4].tolist() == [3, 4]
+
+
+def test_split_is_by_whole_episodes(ds):
+    td, _ = load_dataset(ds)
+    train, val = split_by_episode(td, 0.1)
+    assert set(train["episode"].tolist()) == {0, 1} and set(val["episode"].tolist()) == {2}
+    assert train.batch_size[0] + val.batch_size[0] == td.batch_size[0]
+    single, none = split_by_episode(td[:6], 0.1)
+    assert none is None and single.batch_size[0] == 6
+
+
+def test_sampler_returns_matching_chunks_and_is_deterministic(ds):
+    td, _ = load_dataset(ds)
+    spec = BatchSpec([("pixels", "third"), "proprio"], chunk_size=4)
+    s1 = ChunkSampler(td, spec, 16, torch.Generator().manual_seed(3))
+    s2 = ChunkSampler(td, spec, 16, torch.Generator().manual_seed(3))
+    b1, b2 = s1.sample(), s2.sample()
+    assert torch.equal(b1["index"], b2["index"])
+    chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), 4)
+    assert torch.equal(b1["action_chunk"], chunk[b1["index"]]) and torch.equal(b1["action_is_pad"], is_pad[b1["index"]])
+    assert torch.equal(b1["pixels", "third"], td["pixels", "third"][b1["index"]])
+    assert "tactile" not in b1.keys()  # only the keys the policy reads are loaded
+
+
+def test_sampler_history_and_missing_keys(ds):
+    td, _ = load_dataset(ds)
+    s = ChunkSampler(td, BatchSpec(["proprio"], 2, obs_horizon=2), 32, torch.Generator().manual_seed(0))
+    b = s.sample()
+    assert b["proprio"].shape == (32, 2, 14)
+    prev = history_index(td["episode"].clone(), 2)[b["index"], 0]  # t-1, or t itself at an episode start
+    assert torch.equal(b["proprio"][:, 1], td["proprio"][b["index"]])
+    assert torch.equal(b["proprio"][:, 0], td["proprio"][prev])
+    with pytest.raises(VitacError, match="flow/left/cumulative.*--flows"):
+        ChunkSampler(td, BatchSpec([("flow", "left", "cumulative")], 2), 4, torch.Generator())
