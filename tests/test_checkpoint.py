@@ -1,0 +1,138 @@
+"""Checkpoint round trip, bit-exact --resume, clear errors for corrupt or mismatched checkpoints, the CLI."""
+import json
+import os
+import pytest
+import torch
+
+from vitacbullet.algorithms.checkpoint import (load_policy, load_weights, resolve_checkpoint, save_checkpoint)
+from vitacbullet.algorithms.modeling_act import ACTPolicy
+from vitacbullet.algorithms.training import train
+from vitacbullet.data.dataset import dataset_info, load_dataset
+from vitacbullet.data.synthetic import write_synthetic_dataset
+from vitacbullet.errors import VitacError
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("d") / "ds", episodes=3, steps=8)
+
+
+@pytest.fixture()
+def saved(data, tmp_path):
+    td, meta = load_dataset(data)
+    torch.manual_seed(0)
+    p = ACTPolicy.from_dataset("vitacmotor", "tiny", dataset_info(td, meta), {})
+    p.fit_stats(td)
+    with torch.no_grad():  # move weights off their init so a reload of fresh weights would differ
+        for prm in p.parameters():
+            prm.add_(0.01 * torch.randn_like(prm))
+    save_checkpoint(tmp_path / "run", p, step=7)
+    return p, td, tmp_path / "run"
+
+
+def test_round_trip_gives_identical_actions(saved):
+    p, td, run = saved
+    q = load_policy(run)
+    obs = td[:3].clone()
+    assert torch.equal(p.predict_chunk(obs), q.predict_chunk(obs))
+    for pol in (p, q):
+        pol.set_executor("ensemble")
+    a = [p.act(obs.clone())["action"] for _ in range(3)]
+    b = [q.act(obs.clone())["action"] for _ in range(3)]
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+    cfg = json.loads((resolve_checkpoint(run) / "config.json").read_text())
+    assert cfg["policy"] == "vitacmotor" and cfg["decoder_semantics"] == "all_layers"
+    assert cfg["obs_shapes"]["tactile/left"] == [24, 32, 3] and "versions" in cfg["checkpoint"]
+    assert len(cfg["normalization"]["action"]["mean"]) == 7
+
+
+def test_resume_is_bit_exact(data, tmp_path):
+    torch.set_num_threads(1)
+    opts = {"dropout": 0.1}  # dropout + CVAE noise + sampler: every RNG stream must be restored
+    train("vitacmotor", data, tmp_path / "straight", preset="tiny", steps=12, options=opts, progress=False)
+    train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, stop_after=6)
+    assert resolve_checkpoint(tmp_path / "split").name == "step_00000006"
+    train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, resume=True)
+    a, b = load_weights(resolve_checkpoint(tmp_path / "straight")), load_weights(resolve_checkpoint(tmp_path / "split"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    c = load_weights(tmp_path / "split" / "checkpoints" / "step_00000006")
+    assert not all(torch.equal(a[k], c[k]) for k in a)  # the second half did train
+    with pytest.raises(VitacError, match="already holds a checkpoint.*--resume"):
+        train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False)
+    with pytest.raises(VitacError, match="trained with policy='vitacmotor'"):
+        train("act", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, resume=True)
+    with pytest.raises(VitacError, match="no checkpoint to resume"):
+        train("act", data, tmp_path / "fresh", preset="tiny", steps=2, progress=False, resume=True)
+
+
+def test_truncated_weights_are_a_clear_error(saved):
+    _, _, run = saved
+    f = resolve_checkpoint(run) / "model.safetensors"
+    os.truncate(f, os.path.getsize(f) // 2)
+    with pytest.raises(VitacError, match=r"model\.safetensors.*corrupt"):
+        load_policy(run)
+    f.unlink()
+    with pytest.raises(VitacError, match=r"model\.safetensors.*missing"):
+        load_policy(run)
+
+
+def test_bad_config_json_is_a_clear_error(saved):
+    _, _, run = saved
+    f = resolve_checkpoint(run) / "config.json"
+    f.write_text('{"policy": "vitacmotor", "hidden": ')
+    with pytest.raises(VitacError, match=r"config\.json.*corrupt"):
+        load_policy(run)
+    f.write_text('{"hidden": 3}')
+    with pytest.raises(VitacError, match="no 'policy' entry"):
+        load_policy(run)
+
+
+def test_weights_from_another_config_are_a_clear_error(saved):
+    _, _, run = saved
+    f = resolve_checkpoint(run) / "config.json"
+    cfg = json.loads(f.read_text())
+    cfg["enc_layers"] = 3
+    f.write_text(json.dumps(cfg))
+    with pytest.raises(VitacError, match="do not match config.json"):
+        load_policy(run)
+
+
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
+def test_missing_checkpoint_and_corrupt_train_state(saved, tmp_path):
+    from vitacbullet.algorithms.checkpoint import load_train_state
+
+    with pytest.raises(VitacError, match="holds no checkpoint"):
+        load_policy(tmp_path)
+    with pytest.raises(VitacError, match="train_state.pt is missing"):
+        load_train_state(resolve_checkpoint(saved[2]))
+    (resolve_checkpoint(saved[2]) / "train_state.pt").write_bytes(b"\x80\x04garbage")
+    with pytest.raises(VitacError, match="train_state.pt is corrupt"):
+        load_train_state(resolve_checkpoint(saved[2]))
+
+
+def test_obs_key_check_against_env(saved):
+    _, td, run = saved
+    q = load_policy(run)
+    env = {k: tuple(td.get(k).shape[1:]) for k in td.keys(include_nested=True, leaves_only=True)}
+    q.check_obs_keys(env)  # the dataset's own keys pass
+    q.check_obs_keys(td[0])  # so does a TensorDict of one step
+    no_tmc = {k: v for k, v in env.items() if k != ("tmc", "right")}
+    with pytest.raises(VitacError, match="no observation 'tmc/right'"):
+        q.check_obs_keys(no_tmc)
+    other = dict(env)
+    other[("pixels", "third")] = (64, 64, 3)
+    with pytest.raises(VitacError, match=r"'pixels/third' has shape \(64, 64, 3\) in the env but \(32, 32, 3\)"):
+        q.check_obs_keys(other)
+
+
+def test_cli_train_and_one_line_error(data, tmp_path, capsys):
+    from vitacbullet.cli import main
+
+    args = ["train", "--policy", "act", "--data", str(data), "--out", str(tmp_path / "r"), "--preset", "tiny"]
+    assert main(args + ["--steps", "3", "--set", "chunk_size=4", "--no-progress"]) == 0
+    assert "trained act for 3/3 steps" in capsys.readouterr().out
+    assert json.loads((resolve_checkpoint(tmp_path / "r") / "config.json").read_text())["chunk_size"] == 4
+    assert (tmp_path / "r" / "logs" / "scalars" / "train" / "loss.csv").exists()
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "already holds a checkpoint" in err and len(err.strip().splitlines()) == 1
