@@ -5,7 +5,8 @@ from pathlib import Path
 
 from vitacbullet.tactile.panels import tactile_panels  # noqa: F401  (reused by other commands)
 
-HELP = "write a PNG of the dense and sparse tactile sensors under the same press (image, indentation, marker field)"
+HELP = ("write a PNG of the dense and sparse tactile sensors under the same press (image, indentation, marker "
+        "field), beside a third-view frame of a task")
 
 
 def add_arguments(p):
@@ -16,6 +17,24 @@ def add_arguments(p):
                    help="slide along +x after pressing, in m, to show shear (default 0.0015; 0 = none)")
     p.add_argument("--seed", type=int, default=0, help="marker pattern / noise seed (default 0)")
     p.add_argument("--scale", type=int, default=2, help="pixel upscaling of the panels (default 2)")
+    p.add_argument("--scene", default="whiteboard_erasing", help="task whose third view is shown ('none' to omit)")
+    p.add_argument("--scene-steps", type=int, default=60, help="expert steps before the third-view frame")
+
+
+def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
+    """A third-view frame of ``task`` after ``steps`` expert steps."""
+    from vitacbullet.envs.base import VitacEnv
+
+    env = VitacEnv(task, expert=True, camera_hw=hw)
+    try:
+        obs, info = env.reset(seed=seed)
+        for _ in range(steps):
+            obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+            if term or trunc:
+                break
+        return obs["pixels"]["third"]
+    finally:
+        env.close()
 
 
 def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
@@ -50,6 +69,15 @@ def run(args) -> int:
         raise VitacError(f"--out {args.out} must end in .png")
     frames = press_frames(args.shape, args.force, args.slide, args.seed)
     img = tactile_panels(frames, scale=args.scale)
+    if args.scene != "none":
+        import numpy as np
+
+        third = scene_frame(args.scene, args.seed, args.scene_steps)
+        h = img.shape[0]
+        third = np.ascontiguousarray(cv2.resize(third, (int(third.shape[1] * h / third.shape[0]), h)))
+        cv2.putText(third, f"{args.scene}: third view", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        img = np.concatenate([third, img], 1)
     ok, buf = cv2.imencode(".png", img[..., ::-1])
     write_bytes_atomic(args.out, buf.tobytes())
     f = frames["dense"]
