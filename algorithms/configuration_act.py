@@ -46,6 +46,7 @@ class ACTConfig:
     dropout: float = 0.1
     camera_hw: tuple = (64, 64)
     tactile_hw: tuple = (48, 64)
+    corr_hw: tuple = (36, 48)  # TMC / flow maps: smooth (DIS works on patches), so encoded smaller than tactile RGB
     resnet_width: int = 16
     backbone_norm: str = "group"  # from scratch, no pretrained BN statistics; GroupNorm has no train/eval gap
     decoder_semantics: str = "all_layers"
@@ -59,19 +60,20 @@ class ACTConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["camera_hw"], d["tactile_hw"] = list(self.camera_hw), list(self.tactile_hw)
+        d["camera_hw"], d["tactile_hw"], d["corr_hw"] = list(self.camera_hw), list(self.tactile_hw), list(self.corr_hw)
         return d
 
 
 MODEL_PRESETS = {
     "tiny": dict(hidden=64, ffn=128, heads=2, enc_layers=1, dec_layers=2, vae_enc_layers=1, latent_dim=8,
-                 chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), resnet_width=8),
+                 chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), corr_hw=(24, 32), resnet_width=8),
     "cpu": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
-                chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), resnet_width=16),
+                chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
+                resnet_width=16),
     # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
     "paper": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
                   chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),
-                  resnet_width=64),
+                  corr_hw=(120, 160), resnet_width=64),
 }
 
 DEFAULT_TACTILE = {"act": "none", "act_t": "raw", "tactile_act": "raw", "vitacmotor": "tmc"}

@@ -4,7 +4,7 @@
 - ``TemporalEnsemble(K, coeff)``: query every step; the action for step t averages every stored chunk's
   prediction for t with weights exp(−coeff·i), i = 0 the OLDEST prediction (ACT, Zhao et al. 2023).
 
-Both keep per-row state; ``reset(env_ids)`` clears rows (None = all). ``ChunkPolicy`` is the mixin
+Both keep per-row state; ``reset(env_ids)`` clears rows (None = all; ids or a boolean row mask). ``ChunkPolicy`` is the mixin
 giving any chunk-predicting policy ``act(td)``, ``reset()`` and ``check_obs_keys()`` on top of
 ``predict_chunk(td) -> (B, K, A)`` (actions in env units).
 """
@@ -16,6 +16,12 @@ import torch
 from tensordict import TensorDict
 
 from vitacbullet.errors import VitacError
+
+
+def _rows(env_ids) -> torch.Tensor:
+    """Row indices from a list/tensor of ids or a boolean mask over rows."""
+    t = torch.as_tensor(env_ids)
+    return torch.nonzero(t.flatten()).flatten() if t.dtype == torch.bool else t.long().flatten()
 
 
 class ChunkQueue:
@@ -30,7 +36,7 @@ class ChunkQueue:
         if env_ids is None:
             self.queue = self.pos = None
         else:
-            self.pos[torch.as_tensor(env_ids, dtype=torch.long)] = self.n
+            self.pos[_rows(env_ids)] = self.n
 
     def __call__(self, batch_size: int, predict) -> torch.Tensor:
         if self.pos is None or self.pos.shape[0] != batch_size:
@@ -61,7 +67,7 @@ class TemporalEnsemble:
         if env_ids is None:
             self.buf = self.count = None
         else:
-            self.count[torch.as_tensor(env_ids, dtype=torch.long)] = 0
+            self.count[_rows(env_ids)] = 0
 
     def __call__(self, batch_size: int, predict) -> torch.Tensor:
         chunk = predict(torch.arange(batch_size))

@@ -74,8 +74,8 @@ def _token_groups(cfg: ACTConfig) -> list[dict]:
     g = [dict(name="cameras", modality="I", kind="rgb", backbone="vision", keys=cams, hw=cfg.camera_hw)]
     repr_group = {
         "raw": dict(name="tactile", modality="T", kind="rgb", backbone="tactile", keys=tac),
-        "tmc": dict(name="tmc", modality="Corr", kind="tmc", backbone="corr", keys=tmc),
-        "cumulative": dict(name="flow", modality="Corr", kind="flow", backbone="corr", keys=flow),
+        "tmc": dict(name="tmc", modality="Corr", kind="tmc", backbone="corr", keys=tmc, hw=cfg.corr_hw),
+        "cumulative": dict(name="flow", modality="Corr", kind="flow", backbone="corr", keys=flow, hw=cfg.corr_hw),
     }
     if cfg.pads and cfg.policy == "act_t":
         g.append(dict(name="tactile", modality="T", kind="rgb", backbone="vision", keys=tac, pooled=True))
@@ -197,8 +197,8 @@ class ACTPolicy(ChunkPolicy, Policy):
 
     # ---- model -------------------------------------------------------------------------------
     def _image(self, x: torch.Tensor, kind: str, hw) -> torch.Tensor:
-        if kind == "rgb":  # uint8 (B, H, W, 3)
-            x = x.permute(0, 3, 1, 2).float() / 255.0
+        if kind == "rgb":  # uint8 (B, H, W, 3): resizing the uint8 channels-last view is ~10x faster than float
+            return resize(x.permute(0, 3, 1, 2), tuple(hw)).float() / 255.0
         elif kind == "tmc":  # (B, h, w) or (B, 1, h, w)
             x = (x.float() if x.dim() == 4 else x.float()[:, None]) / self.tmc_scale
         else:  # flow (B, h, w, 2)

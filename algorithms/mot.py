@@ -18,6 +18,10 @@ def _ffn(d: int, ffn: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), nn.Dropout(dropout), nn.Linear(ffn, d))
 
 
+def _identity(x):
+    return x
+
+
 def _residual(x, branch, norm, drop, form: str):
     return x + norm(drop(branch)) if form == "paper" else norm(x + drop(branch))
 
@@ -77,11 +81,15 @@ class MoTLayer(nn.Module):
         att = F.scaled_dot_product_attention(heads(qs), heads(ks), heads(vs), attn_mask=mask,
                                              dropout_p=self.dropout if self.training else 0.0)
         att = att.transpose(1, 2).reshape(bsz, s, d)
-        out = []
-        for i, (a, b) in enumerate(segments):
-            h = _residual(x[:, a:b], self.out_proj[i](att[:, a:b]), self.norm_attn[i], self.drop, self.form)
-            out.append(_residual(h, self.ffn[i](h), self.norm_ffn[i], self.drop, self.form))
-        return torch.cat(out, 1)
+        # per-modality linear maps on slices; elementwise ops (dropout, ReLU) once on the whole sequence
+        cat = lambda mods, t: torch.cat([m(t[:, a:b]) for m, (a, b) in zip(mods, segments)], 1)
+        o = self.drop(cat(self.out_proj, att))
+        h = torch.cat([_residual(x[:, a:b], o[:, a:b], n, _identity, self.form)
+                       for n, (a, b) in zip(self.norm_attn, segments)], 1)
+        f = self.ffn[0][2](F.relu(cat([f[0] for f in self.ffn], h)))
+        f = self.drop(cat([f[3] for f in self.ffn], f))
+        return torch.cat([_residual(h[:, a:b], f[:, a:b], n, _identity, self.form)
+                          for n, (a, b) in zip(self.norm_ffn, segments)], 1)
 
 
 class CrossAttentionLayer(nn.Module):

@@ -166,7 +166,7 @@ def test_chunk_queue_batches_rows_and_resets_one_row():
     assert q(2, predict).flatten().tolist() == [101.0, 101.0]
     q.reset([1])
     assert q(2, predict).flatten().tolist() == [200.0, 200.0] and queried[-1] == [0, 1]
-    q.reset([0])
+    q.reset(torch.tensor([True, False]))  # a boolean row mask works too
     assert q(2, predict).flatten().tolist() == [300.0, 201.0] and queried[-1] == [0]
 
 
@@ -186,3 +186,13 @@ def test_act_batched_unbatched_and_nan(small):
         p.act(bad)
     with pytest.raises(VitacError, match="needed by this policy"):
         p.act(TensorDict({"proprio": torch.zeros(2, 14)}, [2]))
+
+
+def test_temporal_ensemble_reset_one_row():
+    ens = TemporalEnsemble(chunk_size=2, coeff=0.01)
+    c = torch.tensor([[[1.0], [2.0]], [[1.0], [2.0]]])
+    ens(2, lambda rows: c)
+    ens.reset([1])
+    out = ens(2, lambda rows: c + 10)
+    assert out[1].item() == 11.0  # fresh row: only the new chunk
+    assert 2.0 < out[0].item() < 11.0  # old row: blend of 2 (older, heavier) and 11

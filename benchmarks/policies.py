@@ -1,0 +1,93 @@
+"""Policy speed at the ``cpu`` preset on one thread: train step (batch of the preset) and one-env chunk latency.
+
+Data: a synthetic dataset at the simulator's native resolutions (cameras 128×128, tactile 120×160),
+so the in-model resize is part of the cost. Policies whose module is not importable are skipped.
+Goals (issue #5): ViTacMotor's train step ≤ 1.3× TactileACT's; ≤ 30 ms per chunk on one core.
+"""
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+
+
+def _variants():
+    from vitacbullet.algorithms.registry import POLICY_CLASSES
+
+    out = [("act", {}), ("act_t", {}), ("tactile_act", {}), ("vitacmotor", {}),
+           ("vitacmotor_concat", {"fusion": "concat"}), ("vitacmotor_cross_attn", {"fusion": "cross_attn"})]
+    out += [(n, {}) for n in ("dp", "policy_consensus") if n in POLICY_CLASSES]
+    return out
+
+
+def _median_ms(fn, reps: int) -> float:
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t) * 1000)
+    return statistics.median(ts)
+
+
+def run(quick: bool = False) -> dict:
+    import torch
+
+    from vitacbullet.algorithms.registry import policy_class
+    from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
+    from vitacbullet.data.synthetic import write_synthetic_dataset
+
+    torch.set_num_threads(1)
+    reps = 3 if quick else 10
+    step_ms, act_ms, skipped = {}, {}, []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_synthetic_dataset(f"{tmp}/ds", episodes=2, steps=30, camera_hw=(128, 128),
+                                       tactile_hw=(120, 160), flows=False)
+        td, meta = load_dataset(path)
+        info = dataset_info(td, meta)
+        for label, options in _variants():
+            name = label.split("_concat")[0].split("_cross")[0]
+            try:
+                cls = policy_class(name)
+            except (ImportError, AttributeError):
+                skipped.append(label)
+                continue
+            torch.manual_seed(0)
+            policy = cls.from_dataset(name, "cpu", info, options)
+            policy.fit_stats(td)
+            hp = policy.config["train"]
+            sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
+                                   torch.Generator().manual_seed(0))
+            opt = torch.optim.AdamW(policy.parameters(), lr=1e-4, foreach=True)
+            hook = getattr(policy, "on_step_end", None)
+
+            def step():
+                out = policy.loss(sampler.sample())
+                loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                if hook is not None:
+                    hook(1)
+
+            policy.train()
+            step()
+            step_ms[label] = round(_median_ms(step, reps), 1)
+            policy.eval()
+            obs = td[:1].clone()
+            predict = getattr(policy, "predict_chunk", None)
+            if predict is not None:
+                predict(obs)
+                act_ms[label] = round(_median_ms(lambda: predict(obs), reps * 2), 1)
+    out = {"train_step_ms": step_ms, "act_latency_ms": act_ms}
+    if "vitacmotor" in step_ms and "tactile_act" in step_ms:
+        out["vitacmotor_over_tactile_act_train_step"] = round(step_ms["vitacmotor"] / step_ms["tactile_act"], 3)
+    if skipped:
+        out["policies_skipped"] = skipped
+    return out
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    print(json.dumps(run(quick="--quick" in sys.argv), indent=2))
