@@ -1,0 +1,207 @@
+"""The paper's tables from our own runs: demos -> training of every method -> evaluation, cell by cell.
+
+A *cell* is one unit of work with its own output folder: ``demos/<task>``, ``runs/<task>/<method>``,
+``evals/<task>/<method>/<lighting>-<variation>``. A finished cell leaves ``cell.json`` (with its wall
+time); ``--resume`` skips finished cells and resumes unfinished ones through their own ``--resume``
+(demos, training and evaluation each keep their finished work), so a killed benchmark loses at most
+the work in flight. Tables are rebuilt from the cell files at the end of every run.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.io import read_json, write_json_atomic
+
+TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
+ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
+
+# method name -> (policy, options). Names are what tables and --methods use.
+METHODS = {
+    "act": ("act", {}),
+    "dp": ("dp", {}),
+    "act_t": ("act_t", {}),
+    "policy_consensus": ("policy_consensus", {}),
+    "tactile_act": ("tactile_act", {}),
+    "vitacmotor": ("vitacmotor", {}),  # TMC + MoT
+    "vitacmotor_base": ("vitacmotor", {"tactile_repr": "raw", "fusion": "concat"}),
+    "vitacmotor_tmc": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "concat"}),
+    "vitacmotor_mot": ("vitacmotor", {"tactile_repr": "raw", "fusion": "mot"}),
+    "vitacmotor_cross_attn": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "cross_attn"}),
+    "act_raw": ("act", {"tactile_repr": "raw"}),
+    "act_cumulative": ("act", {"tactile_repr": "cumulative"}),
+    "act_tmc": ("act", {"tactile_repr": "tmc"}),
+    "dp_raw": ("dp", {"tactile_repr": "raw"}),
+    "dp_cumulative": ("dp", {"tactile_repr": "cumulative"}),
+    "dp_tmc": ("dp", {"tactile_repr": "tmc"}),
+}
+TABLES = {
+    "table1": {"tasks": TASK_ORDER, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
+                                             "Policy Consensus": "policy_consensus", "TactileACT": "tactile_act",
+                                             "ViTacMotor": "vitacmotor"}},
+    "table2": {"tasks": ABLATION_TASKS, "rows": {"Base": "vitacmotor_base", "+TMC": "vitacmotor_tmc",
+                                                 "+MoT": "vitacmotor_mot", "+TMC +MoT (ViTacMotor)": "vitacmotor"}},
+    "table3": {"tasks": ("whiteboard_erasing",), "rows": {
+        "ACT + raw": "act_raw", "ACT + cumulative": "act_cumulative", "ACT + TMC": "act_tmc",
+        "DP + raw": "dp_raw", "DP + cumulative": "dp_cumulative", "DP + TMC": "dp_tmc"}},
+    "table4": {"tasks": ABLATION_TASKS, "rows": {"concat": "vitacmotor_tmc", "cross-attention": "vitacmotor_cross_attn",
+                                                 "MoT": "vitacmotor"}},
+    "robustness": {"tasks": ABLATION_TASKS, "rows": {"ViTacMotor": "vitacmotor", "TactileACT": "tactile_act"},
+                   "conditions": (("uniform", "none"), ("nonuniform", "none"), ("temporal", "none"),
+                                  ("none", "object"))},
+}
+NOMINAL = ("none", "none")
+
+# demo recording per preset: camera resolution follows the policies' input size; tactile stays native
+DEMO_SETTINGS = {
+    "tiny": dict(episodes=2, env_kwargs=dict(camera_hw=(24, 24), tactile_hw=(18, 24))),
+    "cpu": dict(episodes=None, env_kwargs=dict(camera_hw=(64, 64))),
+    "paper": dict(episodes=None, env_kwargs=dict()),
+}
+
+
+def plan(tasks=None, methods=None, tables=None) -> dict:
+    """{table: [(task, method, lighting, variation), ...]} restricted to the chosen tasks/methods/tables."""
+    for t in tasks or ():
+        check_choice("task", t, TASK_ORDER)
+    for m in methods or ():
+        check_choice("method", m, METHODS)
+    for t in tables or ():
+        check_choice("table", t, TABLES)
+    out = {}
+    for name, spec in TABLES.items():
+        if tables and name not in tables:
+            continue
+        conds = spec.get("conditions", (NOMINAL,))
+        cells = [(task, m, *c) for task in spec["tasks"] if not tasks or task in tasks
+                 for m in spec["rows"].values() if not methods or m in methods for c in conds]
+        if cells:
+            out[name] = cells
+    return out
+
+
+class Benchmark:
+    def __init__(self, out, preset: str = "cpu", episodes: int = 15, tasks=None, methods=None, tables=None,
+                 resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
+                 progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None):
+        check_choice("preset", preset, DEMO_SETTINGS)
+        self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps
+        self.workers, self.seed, self.progress, self.max_steps = workers, seed, progress, max_steps
+        self.demo_episodes = demo_episodes
+        self.cells = plan(tasks, methods, tables)
+        if not self.cells:
+            raise VitacError("nothing to run: the chosen --tasks/--methods/--tables share no table cell")
+        settings = {"preset": preset, "episodes": self.episodes, "steps": steps, "seed": seed,
+                    "demo_episodes": demo_episodes, "max_steps": max_steps}
+        if (self.out / "settings.json").exists():
+            if not resume:
+                raise VitacError(f"{self.out} holds a benchmark already; pass --resume to continue it "
+                                 "or choose a new --out")
+            old = read_json(self.out / "settings.json", "benchmark settings")
+            if old != settings:
+                raise VitacError(f"--resume: {self.out} was run with {old}, not {settings}; use the same "
+                                 "--preset/--episodes/--steps/--seed or a new --out")
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(self.out / "settings.json", settings)
+
+    # ---------------------------------------------------------------- cells
+    def _cell(self, path: Path, fn):
+        marker = path / "cell.json"
+        if marker.exists():
+            return read_json(marker, "benchmark cell")
+        t = time.time()
+        result = fn(path)
+        rec = {"seconds": round(time.time() - t, 1), "result": result}
+        write_json_atomic(marker, rec)
+        return rec
+
+    def demos(self, task: str) -> Path:
+        from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
+
+        s = DEMO_SETTINGS[self.preset]
+        n = self.demo_episodes or s["episodes"] or DEFAULT_EPISODES[task]
+        flows = any(METHODS[m][1].get("tactile_repr") == "cumulative"
+                    for cells in self.cells.values() for (t, m, *_) in cells if t == task)
+        path = self.out / "demos" / task
+
+        def run(p):
+            meta = DemoRecorder(task, n, p, seed=self.seed, workers=self.workers, resume=True, flows=flows,
+                                env_kwargs=s["env_kwargs"], progress=self.progress).run()
+            return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
+
+        self._cell(path, run)
+        return path
+
+    def train(self, task: str, method: str) -> Path:
+        from vitacbullet.algorithms.checkpoint import has_checkpoint
+        from vitacbullet.algorithms.training import train
+
+        data = self.demos(task)
+        policy, options = METHODS[method]
+        path = self.out / "runs" / task / method
+
+        def run(p):
+            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
+                      options=dict(options),
+                      seed=self.seed, progress=self.progress)
+            return {k: s[k] for k in ("steps_done", "val") if k in s}
+
+        self._cell(path, run)
+        return path
+
+    def evaluate(self, task, method, lighting, variation) -> dict:
+        from vitacbullet.algorithms.evaluation import evaluate
+
+        ckpt = self.train(task, method)
+        path = self.out / "evals" / task / method / f"{lighting}-{variation}"
+
+        def run(p):
+            r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
+                         workers=self.workers, seed=self.seed, resume=True, progress=self.progress,
+                         max_steps=self.max_steps)
+            return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
+
+        return self._cell(path, run)
+
+    # ---------------------------------------------------------------- the whole run
+    def run(self) -> dict:
+        t0 = time.time()
+        done = set()
+        for cells in self.cells.values():
+            for cell in cells:
+                if cell not in done:
+                    self.evaluate(*cell)
+                    done.add(cell)
+        report = self.report()
+        report["wall_seconds_this_run"] = round(time.time() - t0, 1)
+        write_json_atomic(self.out / "benchmark.json", report)
+        from vitacbullet.algorithms.benchmark_report import write_report
+
+        write_report(self.out, report)
+        return report
+
+    def report(self) -> dict:
+        rep = {"preset": self.preset, "episodes_per_cell": self.episodes}
+        cell_seconds = 0.0
+        for f in self.out.rglob("cell.json"):
+            cell_seconds += read_json(f, "benchmark cell")["seconds"]
+        for name, cells in self.cells.items():
+            rows = []
+            labels = {m: lab for lab, m in TABLES[name]["rows"].items()}
+            for task, method, lighting, variation in cells:
+                rec = read_json(self.out / "evals" / task / method / f"{lighting}-{variation}" / "cell.json",
+                                "benchmark cell")["result"]
+                row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
+                       "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
+                       "failures": rec["failures"]}
+                if name == "robustness":
+                    row.update(lighting=lighting, variation=variation)
+                rows.append(row)
+            rep[name] = rows
+        demos = {}
+        for d in sorted((self.out / "demos").glob("*/cell.json")):
+            demos[d.parent.name] = read_json(d, "benchmark cell")
+        rep["demos"] = demos
+        rep["cell_seconds_total"] = round(cell_seconds, 1)
+        return rep

@@ -1,0 +1,34 @@
+"""``vitacbullet benchmark``: demos -> train every method -> evaluate; writes the paper's tables."""
+from __future__ import annotations
+
+from pathlib import Path
+
+HELP = "run the paper's tables end to end (demos, training, evaluation) with resumable cells"
+
+
+def add_arguments(p):
+    p.add_argument("--preset", default="cpu", help="tiny | cpu | paper")
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--tasks", nargs="*", default=None)
+    p.add_argument("--methods", nargs="*", default=None, help="method names (see README: act, dp, vitacmotor_base, ...)")
+    p.add_argument("--tables", nargs="*", default=None, help="table1 table2 table3 table4 robustness")
+    p.add_argument("--episodes", type=int, default=15, help="evaluation episodes per cell")
+    p.add_argument("--steps", type=int, default=None, help="training steps per method (default: the preset's)")
+    p.add_argument("--demo-episodes", type=int, default=None, help="demos per task (default: the paper's counts)")
+    p.add_argument("--max-steps", type=int, default=None, help="evaluation episode length limit")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    from vitacbullet.algorithms.benchmark import Benchmark
+
+    b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
+                  tables=args.tables, resume=args.resume, steps=args.steps, workers=args.workers, seed=args.seed,
+                  progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps)
+    b.run()
+    print((args.out / "benchmark.md").read_text())
+    print(f"wrote {args.out / 'benchmark.json'}, {args.out / 'benchmark.md'} and bar charts in {args.out}")
+    return 0
