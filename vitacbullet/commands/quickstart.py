@@ -1,0 +1,43 @@
+"""``vitacbullet quickstart``: the README's main job, a small end-to-end run on whiteboard erasing.
+
+Records a few expert demos, trains ``vitacmotor`` and ``act`` at the ``cpu`` preset for a short
+budget, evaluates each on the same 5 episode seeds, and prints the comparison table with the
+paths of a video and a plot. It is the benchmark machinery (resumable cells) on a small plan.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+HELP = "small end-to-end run: demos -> train vitacmotor and act (cpu preset) -> evaluate -> table, video, plot"
+
+
+def add_arguments(p):
+    p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
+    p.add_argument("--demos", type=int, default=10, help="expert demonstrations to record")
+    p.add_argument("--steps", type=int, default=1500, help="training steps per policy")
+    p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart in --out")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    import time
+
+    from vitacbullet.algorithms.benchmark import Benchmark
+
+    t = time.time()
+    b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],
+                  methods=["act", "vitacmotor"], tables=["table1"], resume=args.resume, steps=args.steps,
+                  workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress)
+    rep = b.run()
+    print()
+    print((args.out / "benchmark.md").read_text())
+    vids = sorted((args.out / "evals").rglob("*.mp4"))
+    print(f"finished in {(time.time() - t) / 60:.1f} min")
+    if vids:
+        print(f"video: {vids[0]}")
+    print(f"plot:  {args.out / 'table1.png'}")
+    print(f"JSON:  {args.out / 'benchmark.json'}")
+    del rep
+    return 0
