@@ -11,7 +11,7 @@ PRESETS = ("tiny", "cpu", "paper")
 TRAIN_PRESETS = {
     "tiny": dict(lr=2e-3, weight_decay=1e-4, batch_size=8, steps=200, warmup_steps=10, grad_clip=10.0,
                  save_every=100, val_every=100, log_every=10, val_batches=2, keep_last=2),
-    "cpu": dict(lr=5e-4, weight_decay=1e-4, batch_size=16, steps=10_000, warmup_steps=200, grad_clip=10.0,
+    "cpu": dict(lr=5e-4, weight_decay=1e-4, batch_size=16, steps=6000, warmup_steps=200, grad_clip=10.0,
                 save_every=1000, val_every=500, log_every=50, val_batches=8, keep_last=2),
     "paper": dict(lr=2e-4, weight_decay=1e-4, batch_size=16, steps=100_000, warmup_steps=500, grad_clip=10.0,
                   save_every=5000, val_every=2500, log_every=100, val_batches=16, keep_last=2),

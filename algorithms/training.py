@@ -25,6 +25,12 @@ Policy convention (what this loop and ``checkpoint.load_policy`` call; a policy 
 - ``policy.act(td)``, ``policy.reset(env_ids)``, ``policy.check_obs_keys(shapes)``: see algorithms/executor.py
   (``ChunkPolicy`` mixin gives all three on top of ``predict_chunk(obs_td) -> (B, K, A)`` in env units).
 
+Run directory (``--out``): ``checkpoints/step_<N>/{model.safetensors, config.json, train_state.pt}`` and
+``checkpoints/latest.json`` (see algorithms/checkpoint.py; ``load_policy(out)`` follows latest.json),
+``logs/scalars/{train,val}/*.csv`` (torchrl CSVLogger; tensorboard too when installed), ``train_summary.json``.
+config.json = ``policy.config`` + {"checkpoint": {step, format_version, versions}} and, set by this loop,
+``data`` (path, episodes, train/val frames) and ``seed``; ``fit_stats``'s summary goes in ``normalization``.
+
 Randomness: the global torch RNG (seeded once with ``seed``; used by init, dropout, CVAE noise, diffusion
 noise) and the replay buffer's own ``torch.Generator`` are both saved in train_state.pt, so ``--resume``
 continues bit-exactly. Use ``torch.*`` random draws (not numpy/random) inside policies.
@@ -140,6 +146,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         sched.load_state_dict(state["scheduler"])
         torch.set_rng_state(state["rng_torch"])
         gen.set_state(state["rng_sampler"])
+        if "rng_cuda" in state and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["rng_cuda"])
         start = int(state["step"])
         if int(state["total_steps"]) != total:
             print(f"note: resuming a {state['total_steps']}-step schedule as a {total}-step one (not bit-exact)")
@@ -147,6 +155,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     def save(step):
         ts = {"step": step, "total_steps": total, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
               "rng_torch": torch.get_rng_state(), "rng_sampler": gen.get_state()}
+        if torch.cuda.is_available():
+            ts["rng_cuda"] = torch.cuda.get_rng_state_all()
         return ckpt.save_checkpoint(out, model, step, ts, keep_last=int(hp.get("keep_last", 2)))
 
     logger = _make_logger(out)
