@@ -45,7 +45,10 @@ class Mover:
         cmd = self.target + self.bias + jitter
         if self.pressing:
             cmd[2] = self.target[2]  # height is force-controlled while pressing: no position integral in z
-        return self.arm.action_for(cmd, down_quat(yaw), opening)
+        return self.arm.action_for(cmd, self.tool_quat(yaw), opening)
+
+    def tool_quat(self, yaw):
+        return down_quat(yaw)
 
     def go(self, pos, yaw, opening, tol: float = 0.004, settle_max: int = 20, speed: float | None = None):
         if self.pressing:  # leaving a force-controlled phase: hand the height back to position control
@@ -107,3 +110,88 @@ class Mover:
             # the board's tilt is followed by force feedback alone, as a person would
             self._regulate(force(), f_target)
             yield self._action(yaw, self.opening)
+
+
+# ---- helpers for the tube, bulb and pencil experts ------------------------------------------------
+def quat_mul(a, b) -> np.ndarray:
+    """Hamilton product of two xyzw quaternions (a then b in the body frame)."""
+    return _mul(np.asarray(a, float), np.asarray(b, float))
+
+
+def quat_between(u, v) -> np.ndarray:
+    """The smallest rotation (xyzw) taking direction u onto direction v."""
+    u = np.asarray(u, float) / np.linalg.norm(u)
+    v = np.asarray(v, float) / np.linalg.norm(v)
+    axis = np.cross(u, v)
+    s, c = np.linalg.norm(axis), float(np.dot(u, v))
+    if s < 1e-9:
+        return np.array([0.0, 0.0, 0.0, 1.0]) if c > 0 else np.array([1.0, 0.0, 0.0, 0.0])
+    half = np.arctan2(s, c) / 2
+    return np.concatenate([axis / s * np.sin(half), [np.cos(half)]])
+
+
+def wrap_half_turn(angle: float) -> float:
+    """An angle folded into (-π/2, π/2]: the gripper and a two-fold symmetric key look the same after π."""
+    return float((angle + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def spiral_offsets(step: float, turns: int = 4, per_turn: int = 8):
+    """xy offsets of an outward square-ish spiral (Archimedean, radius grows ``step`` per turn): the
+    search pattern for a hole or a slot that the tool missed by less than a few millimetres."""
+    out = []
+    for k in range(1, turns * per_turn + 1):
+        a = 2 * np.pi * k / per_turn
+        r = step * k / per_turn
+        out.append(np.array([r * np.cos(a), r * np.sin(a)]))
+    return out
+
+
+class TiltMover(Mover):
+    """A Mover whose tool may be tilted away from straight down by a tool-frame rotation ``offset``
+    (e.g. to hold a grasped object upright when it sits tilted in the hand)."""
+
+    def __init__(self, arm, rng, speed: float = 0.2, noise: float = 0.0):
+        super().__init__(arm, rng, speed, noise)
+        self.offset = np.array([0.0, 0.0, 0.0, 1.0])
+
+    def tool_quat(self, yaw):
+        return _mul(down_quat(yaw), self.offset)
+
+    def glide(self, pos, yaw, opening, speed: float | None = None, accel: float = 0.6, settle: int = 6):
+        """Like go(), with a trapezoidal speed profile (accel in m/s²): a loosely held object does not
+        swing in the grasp when the arm starts and stops. The yaw turns in proportion to the distance."""
+        if self.pressing:
+            self.pressing = False
+            self.target[2] -= self.bias[2]
+        pos = np.asarray(pos, dtype=np.float64)
+        start, yaw0 = self.target.copy(), self.yaw
+        dist = float(np.linalg.norm(pos - start))
+        vmax = speed or self.speed
+        s, v = 0.0, 0.0
+        while s < dist - 1e-6:
+            v = min(vmax, v + accel * DT, np.sqrt(max(2 * accel * (dist - s), 0.0)) + accel * DT / 2)
+            s = min(dist, s + v * DT)
+            self.target = start + (pos - start) * (s / dist)
+            yield self._action(yaw0 + (yaw - yaw0) * (s / dist), opening)
+        self.target = pos.copy()
+        for _ in range(settle):
+            yield self._action(yaw, opening)
+
+
+def quat_slerp(q0, q1, t: float) -> np.ndarray:
+    """Spherical interpolation between two xyzw quaternions (t in [0, 1])."""
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    d = float(np.dot(q0, q1))
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + t * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = np.arccos(d)
+    return (np.sin((1 - t) * th) * q0 + np.sin(t * th) * q1) / np.sin(th)
+
+
+def quat_conj(q) -> np.ndarray:
+    """The inverse of a unit xyzw quaternion."""
+    q = np.asarray(q, float)
+    return np.array([-q[0], -q[1], -q[2], q[3]])

@@ -1,0 +1,140 @@
+"""Low-poly scene pieces built from boxes: compound static fixtures, plates with holes, cups.
+
+Boxes only (exact in TinyRenderer and in the gel's depth camera, two triangles a face). A fixture is one
+body with a compound collision shape and ONE colour: the gel sensor hides non-partner links by alpha and
+can only restore single-coloured links.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from vitacbullet.tactile.shapes import cylinder_mesh
+
+
+def boxes_body(c, boxes, rgba, pos, quat=(0, 0, 0, 1), mass: float = 0.0, collide: bool = True) -> int:
+    """One body made of boxes ``[(half_extents, local_pos), ...]`` (body frame), a single colour."""
+    types = [c.GEOM_BOX] * len(boxes)
+    halves = [list(map(float, h)) for h, _ in boxes]
+    frames = [list(map(float, p)) for _, p in boxes]
+    vis = c.createVisualShapeArray(types, halfExtents=halves, visualFramePositions=frames,
+                                   rgbaColors=[list(rgba)] * len(boxes))
+    col = c.createCollisionShapeArray(types, halfExtents=halves, collisionFramePositions=frames) if collide else -1
+    return c.createMultiBody(mass, col, vis, basePosition=list(pos), baseOrientation=list(quat))
+
+
+def plate_with_hole(outer, gap, thickness: float, z: float = 0.0, gap_offset=(0.0, 0.0)):
+    """Four boxes forming a plate of half size ``outer`` (x, y) around a rectangular hole of half size
+    ``gap`` centred at ``gap_offset``; the plate's mid-plane at height ``z`` (body frame)."""
+    ox, oy = outer
+    gx, gy = gap
+    cx, cy = gap_offset
+    ht = thickness / 2
+    x_lo, x_hi = cx - gx, cx + gx
+    y_lo, y_hi = cy - gy, cy + gy
+    out = []
+    # two full-length strips along x (beyond the hole in y), two short ones beside the hole in x
+    if y_hi < oy:
+        out.append(((ox, (oy - y_hi) / 2, ht), (0.0, (oy + y_hi) / 2, z)))
+    if y_lo > -oy:
+        out.append(((ox, (y_lo + oy) / 2, ht), (0.0, (-oy + y_lo) / 2, z)))
+    if x_hi < ox:
+        out.append((((ox - x_hi) / 2, gy, ht), ((ox + x_hi) / 2, cy, z)))
+    if x_lo > -ox:
+        out.append((((x_lo + ox) / 2, gy, ht), ((-ox + x_lo) / 2, cy, z)))
+    return out
+
+
+def cup(inner, height: float, wall: float = 0.004, floor: float = 0.004):
+    """An open box (floor + four walls) with inner half size ``inner`` (x, y); floor's underside at z = 0."""
+    ix, iy = inner
+    hw, hh = wall / 2, height / 2
+    return [
+        ((ix + wall, iy + wall, floor / 2), (0.0, 0.0, floor / 2)),
+        ((hw, iy + wall, hh), (ix + hw, 0.0, hh)),
+        ((hw, iy + wall, hh), (-ix - hw, 0.0, hh)),
+        ((ix, hw, hh), (0.0, iy + hw, hh)),
+        ((ix, hw, hh), (0.0, -iy - hw, hh)),
+    ]
+
+
+def cylinder_visual(c, radius: float, length: float, rgba, segments: int = 20, frame=(0, 0, 0)) -> int:
+    """A low-poly cylinder visual (z axis) that the gel's depth camera renders at its true size
+    (pybullet's own cylinder visuals are inflated by ~1 mm)."""
+    return c.createVisualShape(c.GEOM_MESH, rgbaColor=list(rgba), visualFramePosition=list(frame),
+                               **cylinder_mesh(radius, length, segments))
+
+
+def yaw_quat(c, yaw: float):
+    return c.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
+
+
+def world_point(c, pos, quat, local) -> np.ndarray:
+    return np.array(c.multiplyTransforms(list(pos), list(quat), list(local), [0, 0, 0, 1])[0])
+
+
+def env_contact_force(c, body: int, exclude: int):
+    """Contact forces on ``body`` from everything except body ``exclude`` (e.g. the robot): the summed
+    normal force (N) and the summed normal force vector acting on ``body`` (world frame)."""
+    total, vec = 0.0, np.zeros(3)
+    for cp in c.getContactPoints(bodyA=body):
+        if cp[2] != exclude:
+            total += cp[9]
+            vec += np.asarray(cp[7]) * cp[9]  # contactNormalOnB points from B towards A (our body)
+    return total, vec
+
+
+def pad_contacts(c, arm, body: int) -> dict:
+    return {pad: len(c.getContactPoints(arm.uid, body, linkIndexA=link)) > 0 for pad, link in arm.pad_links.items()}
+
+
+def set_third_view(rig, eye, target, fov: float = 50.0) -> None:
+    """Give this task its own third-view placement. Called from a task's load(): the rig rebuilds its
+    cameras on every reset before load() runs, so the replacement holds for every episode."""
+    from vitacbullet.sim.camera import Camera
+
+    rig.third_view = dict(eye=tuple(eye), target=tuple(target))
+    rig.cameras["third"] = Camera(rig.c, rig.camera_hw, fov=fov, eye=eye, target=target)
+
+
+class GraspHold:
+    """Stops a grasped object's slow rotation in the soft pads: a weak fixed constraint to the TCP link,
+    made while both pads press the object and removed when the gripper lets go.
+
+    Why: Bullet's contacts between a box pad and a thin cylinder give almost no torsional or rocking
+    resistance, so a held tube swings freely in the grasp (measured: 10-15 degrees while the arm moves).
+    The constraint's force limit (``max_force``, N) is far below the grip's friction capacity: friction
+    still carries the load, so the pads' shear and the object's slip under large forces stay physical.
+    """
+
+    def __init__(self, client, arm, body: int, max_force: float = 2.0, on_force: float = 3.0, off_force: float = 1.0):
+        self.c, self.arm, self.body = client, arm, body
+        self.max_force, self.on_force, self.off_force = max_force, on_force, off_force
+        self.cid = None
+
+    def pad_forces(self):
+        c, arm = self.c, self.arm
+        return [sum(cp[9] for cp in c.getContactPoints(arm.uid, self.body, linkIndexA=link))
+                for link in arm.pad_links.values()]
+
+    def update(self) -> None:
+        f = min(self.pad_forces())
+        if self.cid is None and f >= self.on_force:
+            c = self.c
+            tp, tq = self.arm.tcp_pose()
+            bp, bq = c.getBasePositionAndOrientation(self.body)
+            inv_p, inv_q = c.invertTransform(tp.tolist(), tq.tolist())
+            rel_p, rel_q = c.multiplyTransforms(inv_p, inv_q, bp, bq)
+            self.cid = c.createConstraint(self.arm.uid, self.arm.tcp_link, self.body, -1, c.JOINT_FIXED,
+                                          [0, 0, 0], rel_p, [0, 0, 0], rel_q, [0, 0, 0, 1])
+            c.changeConstraint(self.cid, maxForce=self.max_force)
+        elif self.cid is not None and f < self.off_force:
+            self.release()
+
+    def release(self) -> None:
+        if self.cid is not None:
+            self.c.removeConstraint(self.cid)
+            self.cid = None
+
+    @property
+    def active(self) -> bool:
+        return self.cid is not None
