@@ -11,7 +11,8 @@ updated with ``TRAIN_OVERRIDES`` below); this dataclass is the architecture only
 
 Presets:
 - ``tiny``: seconds; tests only.
-- ``cpu``: trains on two CPU cores in well under an hour; one DDIM-10 chunk in tens of ms on one core.
+- ``cpu``: U-Net 32/64/128, ResNet-18 width 16 on 72×72 crops of 80×80; 4000 steps of batch 32 in
+  about 30 min on CPU cores, one DDIM-10 chunk in tens of ms on one core.
 - ``paper``: the reference's sizes (U-Net down_dims 256/512/1024, full-width ResNet-18) for a GPU.
 """
 from __future__ import annotations
@@ -44,8 +45,8 @@ class DiffusionConfig:
     horizon: int = 16
     n_action_steps: int = 8
     # --- U-Net --------------------------------------------------------------------------
-    down_dims: tuple = (64, 128, 256)
-    step_embed_dim: int = 64
+    down_dims: tuple = (32, 64, 128)  # cpu: 1.5 M U-Net weights; one denoising call is memory-bound at batch 1
+    step_embed_dim: int = 32
     kernel_size: int = 5
     n_groups: int = 8
     # --- diffusion ----------------------------------------------------------------------
@@ -137,7 +138,8 @@ _PRESETS = {
 # (the reference: AdamW lr 1e-4, betas 0.95/0.999, weight decay 1e-6, 500 warm-up steps, batch 64).
 TRAIN_OVERRIDES = {
     "tiny": dict(),
-    "cpu": dict(lr=3e-4, weight_decay=1e-6, batch_size=32, steps=6000, warmup_steps=200),
+    # cpu: ~0.39 s per step on one (shared) core at batch 32 -> 4000 steps in ~26 min
+    "cpu": dict(lr=3e-4, weight_decay=1e-6, batch_size=32, steps=4000, warmup_steps=200),
     "paper": dict(lr=1e-4, weight_decay=1e-6, batch_size=64, steps=100_000, warmup_steps=500),
 }
 ADAM_BETAS = (0.95, 0.999)
