@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import importlib
 
-from vitacbullet.errors import check_choice
+from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.schema import TASKS
 
 # short name -> "module:Class" under vitacbullet.tasks
@@ -29,9 +29,15 @@ def available_tasks() -> list:
 
 def task_class(name: str):
     check_choice("task", name, list(TASKS))
-    check_choice("task (available in this version)", name, available_tasks())
     mod, cls = TASK_CLASSES[name].split(":")
-    return getattr(importlib.import_module(f"vitacbullet.tasks.{mod}"), cls)
+    try:  # import only this task's module: another task's problem must not break this one
+        module = importlib.import_module(f"vitacbullet.tasks.{mod}")
+    except ModuleNotFoundError as e:
+        if e.name != f"vitacbullet.tasks.{mod}":
+            raise
+        raise VitacError(f"task {name!r} is not available in this version; available: "
+                         f"{', '.join(available_tasks())}") from None
+    return getattr(module, cls)
 
 
 def make_task(name: str):
