@@ -31,7 +31,7 @@ class WhiteboardErasing(Task):
     sensor = "dense"
     stages = ("grasp_eraser", "first_erase", "second_erase", "whole_task")
     failures = ("excessive force", "dropped eraser")
-    max_steps = 400
+    max_steps = 480
 
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
@@ -122,6 +122,11 @@ class WhiteboardErasing(Task):
         yaw = c.getEulerFromQuaternion(lq)[2]
         return np.array(lp), yaw
 
+    def eraser_gap(self) -> float:
+        """Clearance of the eraser's bottom above the board surface (m), in the board frame."""
+        lp, _ = self._eraser_pose_in_board()
+        return float(lp[2] - ERASER_HALF[2] - BOARD_HALF[2])
+
     def _cells_under_eraser(self) -> np.ndarray:
         lp, yaw = self._eraser_pose_in_board()
         d = self.cell_local - lp[:2]
@@ -200,7 +205,8 @@ class _EraserExpert:
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
                 start = self._board_point((x0, ry + dy), 0.0)
                 yield from self.mover.go(start + np.array([0, 0, 0.05]), 0.0, 0.0)
-                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, lambda: self.t.force, self.f_target)
+                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, lambda: self.t.force, self.f_target,
+                                            gap=self.t.eraser_gap)
                 end = self._board_point((x1, ry + dy), 0.0)
                 yield from self.mover.wipe(end, 0.0, lambda: self.t.force, self.f_target, speed=0.06 * self.speed)
                 yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0)
