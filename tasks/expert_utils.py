@@ -79,8 +79,14 @@ class Mover:
         for _ in range(steps):
             yield self._action(yaw, opening)
 
-    def press(self, start, yaw, force, f_target: float, descend: float = 0.03, max_steps: int = 160):
-        """Descend from ``start`` until the measured force reaches the target, then settle on it."""
+    def press(self, start, yaw, force, f_target: float, descend: float = 0.03, max_steps: int = 160,
+              gap=None, slow: float = 0.008, slow_below: float = 0.005):
+        """Descend from ``start`` until the measured force reaches the target, then settle on it.
+
+        ``gap`` (optional, privileged): the held object's clearance above the surface (m). Below
+        ``slow_below`` the descent slows to ``slow`` m/s, so contact is made gently: at 3 cm/s the
+        contact damping alone would exceed a few newtons.
+        """
         self.target = np.asarray(start, dtype=np.float64).copy()
         self.target[2] += self.bias[2]
         self.pressing = True
@@ -88,7 +94,13 @@ class Mover:
             f = force()
             if f >= 0.9 * f_target:
                 break
-            self.target[2] -= descend * DT if f < 0.2 else 0.004 * DT
+            if f >= 0.2:
+                v = 0.004
+            elif gap is not None and gap() < slow_below:
+                v = slow
+            else:
+                v = descend
+            self.target[2] -= v * DT
             yield self._action(yaw, self.opening)
         for _ in range(6):
             self._regulate(force(), f_target)
@@ -195,3 +207,23 @@ def quat_conj(q) -> np.ndarray:
     """The inverse of a unit xyzw quaternion."""
     q = np.asarray(q, float)
     return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def quat_matrix(q) -> np.ndarray:
+    """3x3 rotation matrix of a unit xyzw quaternion."""
+    x, y, z, w = np.asarray(q, float)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def upright_offset(tcp_quat, axis_in_tcp, yaw: float, offset, gain: float) -> np.ndarray:
+    """A TiltMover offset that turns a held object's axis (measured in the TCP frame) to world +z,
+    blended ``gain`` of the way from the current ``offset``. Run it every step: an object in a soft
+    grasp creeps, and a one-off correction does not stay right."""
+    world_axis = quat_matrix(tcp_quat) @ np.asarray(axis_in_tcp, float)
+    # the smallest rotation to vertical turns about a horizontal axis: applied to the commanded (not
+    # the measured) orientation, it corrects the tilt and leaves the yaw where it was commanded
+    commanded = _mul(down_quat(yaw), offset)
+    goal = _mul(quat_conj(down_quat(yaw)), _mul(quat_between(world_axis, [0.0, 0.0, 1.0]), commanded))
+    return quat_slerp(offset, goal, gain)
