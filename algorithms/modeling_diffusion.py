@@ -322,7 +322,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         # Drawn from the CPU generator (then moved): train_state.pt saves that one, so --resume is bit-exact
         # on a GPU too.
         noise = torch.randn(x0.shape).to(x0.device)
-        t = torch.randint(0, self.schedule.num_train_steps, (b,)).to(x0.device)
+        t = self.schedule.sample_timesteps(b).to(x0.device)
         pred = self.model.denoise(self.schedule.add_noise(x0, noise, t), t, cond)
         err = F.mse_loss(pred, self.schedule.training_target(x0, noise), reduction="none")
         if cfg.mask_padding:

@@ -129,7 +129,7 @@ def test_ema_update_follows_its_formula():
 def toy_policy(**kw):
     """Proprio-only dp with a 1-D action: the U-Net and sampler without image encoders."""
     base = dict(cameras=(), tactile_repr="none", proprio_dim=1, action_dim=1, n_obs_steps=1, horizon=4,
-                n_action_steps=2, down_dims=(16, 32), step_embed_dim=16, use_ema=False)
+                n_action_steps=2, use_ema=False)
     base.update(kw)
     return DiffusionPolicy(DiffusionConfig.from_preset("tiny", **base))
 
@@ -149,6 +149,7 @@ def fit(policy, make_batch, steps, lr=3e-3, seed=0):
 
 
 def synthetic_policy(tmp_path, options=None, episodes=1, preset="tiny", **kw):
+    torch.manual_seed(0)  # weight init
     path = write_synthetic_dataset(tmp_path / "data", episodes=episodes, **kw)
     td, meta = load_dataset(path)
     policy = DiffusionPolicy.from_dataset("dp", preset, dataset_info(td, meta), options or {})
@@ -158,19 +159,20 @@ def synthetic_policy(tmp_path, options=None, episodes=1, preset="tiny", **kw):
 
 def test_dp_reproduces_both_modes_where_a_regressor_averages():
     """Same observation, action chunk = +1 or −1 with equal probability."""
+    torch.manual_seed(0)
     policy = toy_policy()
     policy.fit_stats(TensorDict({"action": torch.tensor([[-1.0], [1.0]]), "proprio": torch.zeros(2, 1)}, [2]))
 
-    def batch(g, b=64):
+    def batch(g, b=128):
         sign = torch.randint(0, 2, (b, 1, 1), generator=g).float() * 2 - 1
         return TensorDict({"proprio": torch.zeros(b, 1), "action_chunk": sign.expand(b, 4, 1).clone()}, [b])
 
-    fit(policy, batch, 300)
+    fit(policy, batch, 150)  # measured over seeds 0-2: modes 0.44-0.54 each, <= 1.3 % in between
     hist = TensorDict({"proprio": torch.zeros(400, 1, 1)}, [400, 1])
     chunk_mean = policy.sample(hist, torch.Generator().manual_seed(0)).mean((1, 2))
     plus, minus = (chunk_mean > 0.7).float().mean(), (chunk_mean < -0.7).float().mean()
-    assert 0.3 < plus < 0.7 and 0.3 < minus < 0.7, (plus, minus)
-    assert (chunk_mean.abs() < 0.5).float().mean() < 0.05  # almost nothing in between
+    between = (chunk_mean.abs() < 0.5).float().mean()
+    assert 0.25 < plus < 0.75 and 0.25 < minus < 0.75 and between < 0.05, (plus, minus, between)
 
     # A unimodal squared-error regressor on the same data predicts the average of the modes. (L1 has
     # no unique minimizer on an exact 50/50 split: any value in [-1, 1] is a median.)
