@@ -44,6 +44,24 @@ def plate_with_hole(outer, gap, thickness: float, z: float = 0.0, gap_offset=(0.
     return out
 
 
+def plate_with_keyed_slot(outer, gap, notch, thickness: float, z: float = 0.0):
+    """A plate of half size ``outer`` around a rectangular slot of half size ``gap`` with a key notch on
+    its +y side (half width ``notch[0]`` in x, depth ``notch[1]`` in y): a peg with a matching key fits
+    in one yaw only."""
+    ox, oy = outer
+    gx, gy = gap
+    nx, nd = notch
+    ht = thickness / 2
+    y_top = gy + nd
+
+    def strip(x0, x1, y0, y1):
+        return (((x1 - x0) / 2, (y1 - y0) / 2, ht), ((x0 + x1) / 2, (y0 + y1) / 2, z))
+
+    return [strip(-ox, ox, y_top, oy), strip(-ox, ox, -oy, -gy),  # beyond the notch, below the slot
+            strip(gx, ox, -gy, gy), strip(-ox, -gx, -gy, gy),  # beside the slot
+            strip(nx, ox, gy, y_top), strip(-ox, -nx, gy, y_top)]  # beside the notch
+
+
 def cup(inner, height: float, wall: float = 0.004, floor: float = 0.004):
     """An open box (floor + four walls) with inner half size ``inner`` (x, y); floor's underside at z = 0."""
     ix, iy = inner

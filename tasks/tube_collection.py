@@ -20,8 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from vitacbullet.tasks.base import Task
-from vitacbullet.tasks.expert_utils import (TiltMover, down_quat, quat_between, quat_conj, quat_mul, quat_slerp, spiral_offsets,
-                                            wrap_half_turn)
+from vitacbullet.tasks.expert_utils import TiltMover, quat_between, spiral_offsets, upright_offset, wrap_half_turn
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, env_contact_force, pad_contacts,
                                            plate_with_hole, set_third_view, yaw_quat)
 
@@ -253,15 +252,10 @@ class _TubeExpert:
         return b + self.est_noise, a / np.linalg.norm(a)
 
     def _upright(self, gain: float) -> None:
-        """Turn the tool part of the way (``gain``) towards holding the tube vertical. Run every step: the
-        tube creeps and snaps in the soft grasp, so a one-off correction does not stay right."""
-        _, a = self._in_hand()
-        tcp_q = self.t.arm.tcp_pose()[1]
-        world_axis = np.array(self.t.rig.c.getMatrixFromQuaternion(tcp_q.tolist())).reshape(3, 3) @ a
-        # the world rotation that makes the tube vertical, expressed as a tool-frame offset
-        fix = quat_mul(quat_between(world_axis, [0.0, 0.0, 1.0]), tcp_q)
-        goal = quat_mul(quat_conj(down_quat(self.yaw)), fix)
-        self.mover.offset = quat_slerp(self.mover.offset, goal, gain)
+        """Turn the tool part of the way towards holding the tube vertical (the tube creeps and snaps
+        in the soft grasp, so this runs every step)."""
+        m = self.mover
+        m.offset = upright_offset(self.t.arm.tcp_pose()[1], self._in_hand()[1], self.yaw, m.offset, gain)
 
     def _tcp_for_bottom(self, p):
         rot = np.array(self.t.rig.c.getMatrixFromQuaternion(self.mover.tool_quat(self.yaw).tolist())).reshape(3, 3)
