@@ -48,6 +48,7 @@ class ACTConfig:
     tactile_hw: tuple = (48, 64)
     corr_hw: tuple = (36, 48)  # TMC / flow maps: smooth (DIS works on patches), so encoded smaller than tactile RGB
     resnet_width: int = 16
+    corr_resnet_width: int = 0  # ResNet width for the 1-2 channel TMC/flow maps (0 = resnet_width)
     backbone_norm: str = "group"  # from scratch, no pretrained BN statistics; GroupNorm has no train/eval gap
     decoder_semantics: str = "all_layers"
     executor: str = "ensemble"  # "ensemble" (temporal ensembling, query every step) | "queue"
@@ -69,7 +70,7 @@ MODEL_PRESETS = {
                  chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), corr_hw=(24, 32), resnet_width=8),
     "cpu": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
                 chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
-                resnet_width=16),
+                resnet_width=16, corr_resnet_width=8),
     # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
     "paper": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
                   chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),

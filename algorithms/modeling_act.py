@@ -111,9 +111,12 @@ class ACTPolicy(ChunkPolicy, Policy):
         self.backbones = nn.ModuleDict()
         for g in self.groups:
             if g["backbone"] not in self.backbones:
-                self.backbones[g["backbone"]] = ResNet18(IN_CHANNELS[g["kind"]], cfg.resnet_width, cfg.backbone_norm)
+                # the scalar TMC / 2-channel flow maps carry far less than RGB: a narrower ResNet can suffice
+                width = cfg.corr_resnet_width if g["backbone"] == "corr" and cfg.corr_resnet_width else cfg.resnet_width
+                self.backbones[g["backbone"]] = ResNet18(IN_CHANNELS[g["kind"]], width, cfg.backbone_norm)
         c_feat = cfg.resnet_width * 8
-        self.token_proj = nn.ModuleDict({g["name"]: nn.Conv2d(c_feat, d, 1) for g in self.groups if not g["pooled"]})
+        self.token_proj = nn.ModuleDict({g["name"]: nn.Conv2d(self.backbones[g["backbone"]].out_channels, d, 1)
+                                         for g in self.groups if not g["pooled"]})
         n_pooled = sum(len(g["keys"]) for g in self.groups if g["pooled"])
         p = cfg.proprio_dim
         if cfg.policy == "vitacmotor":  # the paper's proprio MLP encoder

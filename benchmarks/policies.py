@@ -20,16 +20,8 @@ def _variants():
     return out
 
 
-def _median_ms(fn, reps: int) -> float:
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append((time.perf_counter() - t) * 1000)
-    return statistics.median(ts)
-
-
 def run(quick: bool = False) -> dict:
+    """Policies are built first and timed round-robin, so load drift on a shared machine hits all alike."""
     import torch
 
     from vitacbullet.algorithms.registry import policy_class
@@ -38,12 +30,13 @@ def run(quick: bool = False) -> dict:
 
     torch.set_num_threads(1)
     reps = 3 if quick else 10
-    step_ms, act_ms, skipped = {}, {}, []
+    steps, predicts, skipped = {}, {}, []
     with tempfile.TemporaryDirectory() as tmp:
         path = write_synthetic_dataset(f"{tmp}/ds", episodes=2, steps=30, camera_hw=(128, 128),
                                        tactile_hw=(120, 160), flows=False)
         td, meta = load_dataset(path)
         info = dataset_info(td, meta)
+        obs = td[:1].clone()
         for label, options in _variants():
             name = label.split("_concat")[0].split("_cross")[0]
             try:
@@ -54,36 +47,60 @@ def run(quick: bool = False) -> dict:
             torch.manual_seed(0)
             policy = cls.from_dataset(name, "cpu", info, options)
             policy.fit_stats(td)
-            hp = policy.config["train"]
-            sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
-                                   torch.Generator().manual_seed(0))
-            opt = torch.optim.AdamW(policy.parameters(), lr=1e-4, foreach=True)
-            hook = getattr(policy, "on_step_end", None)
-
-            def step():
-                out = policy.loss(sampler.sample())
-                loss = sum(v for k, v in out.items() if k.startswith("loss_"))
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                if hook is not None:
-                    hook(1)
-
-            policy.train()
-            step()
-            step_ms[label] = round(_median_ms(step, reps), 1)
-            policy.eval()
-            obs = td[:1].clone()
-            predict = getattr(policy, "predict_chunk", None)
-            if predict is not None:
-                predict(obs)
-                act_ms[label] = round(_median_ms(lambda: predict(obs), reps * 2), 1)
-    out = {"train_step_ms": step_ms, "act_latency_ms": act_ms}
-    if "vitacmotor" in step_ms and "tactile_act" in step_ms:
-        out["vitacmotor_over_tactile_act_train_step"] = round(step_ms["vitacmotor"] / step_ms["tactile_act"], 3)
+            steps[label] = _train_step(policy, td)
+            if getattr(policy, "predict_chunk", None) is not None:
+                predicts[label] = _predict(policy, obs)
+        step_ms = {k: [] for k in steps}
+        act_ms = {k: [] for k in predicts}
+        for _ in range(reps + 1):  # the first round warms up and is dropped
+            for k, fn in steps.items():
+                step_ms[k].append(_time_ms(fn))
+            for k, fn in predicts.items():
+                act_ms[k].append(min(_time_ms(fn) for _ in range(2)))
+    med = lambda d: {k: round(statistics.median(v[1:]), 1) for k, v in d.items()}
+    out = {"train_step_ms": med(step_ms), "act_latency_ms": med(act_ms)}
+    if "vitacmotor" in steps and "tactile_act" in steps:
+        out["vitacmotor_over_tactile_act_train_step"] = round(
+            statistics.median(a / b for a, b in zip(step_ms["vitacmotor"][1:], step_ms["tactile_act"][1:])), 3)
     if skipped:
         out["policies_skipped"] = skipped
     return out
+
+
+def _time_ms(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return (time.perf_counter() - t) * 1000
+
+
+def _train_step(policy, td):
+    import torch
+
+    from vitacbullet.data.dataset import BatchSpec, ChunkSampler
+
+    hp = policy.config["train"]
+    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
+                           torch.Generator().manual_seed(0))
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-4, foreach=True)
+    hook = getattr(policy, "on_step_end", None)
+
+    def step():
+        policy.train()
+        out = policy.loss(sampler.sample())
+        loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if hook is not None:
+            hook(1)
+    return step
+
+
+def _predict(policy, obs):
+    def predict():
+        policy.eval()
+        policy.predict_chunk(obs)
+    return predict
 
 
 if __name__ == "__main__":
