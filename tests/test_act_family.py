@@ -43,14 +43,14 @@ def _fit(name, data, out, steps, **options):
 
 # A policy that ignores its inputs can at best predict the mean normalized action (L1 ≈ 0.8 here); the
 # overfit bound 0.15× that is far below anything reachable without using the observations. Measured at
-# 300 tiny steps: 0.02-0.09× over seeds (shared 2-core machine; the seed below is fixed).
+# 300 tiny steps (seed 0, as here): act 0.03×, vitacmotor 0.05× (other seeds of earlier versions: up to 0.09×).
 @pytest.mark.parametrize("name", ["act", "vitacmotor"])
 def test_overfits_one_episode(name, one_episode, tmp_path):
     l1, mean_l1 = _fit(name, one_episode, tmp_path / name, steps=300)
     assert l1 < 0.15 * mean_l1, (l1, mean_l1)
 
 
-# the other variants: a short run must already beat the mean predictor clearly (measured ≈ 0.6-0.77× at 50 steps)
+# the other variants: a short run must already beat the mean predictor clearly (measured 0.51-0.61× at 50 steps)
 @pytest.mark.parametrize("name,options", [("act_t", {}), ("tactile_act", {}), ("vitacmotor", {"fusion": "concat"}),
                                           ("vitacmotor", {"fusion": "cross_attn"}),
                                           ("act", {"tactile_repr": "cumulative"}), ("act", {"tactile_repr": "tmc"})])
