@@ -13,8 +13,8 @@ HELP = "small end-to-end run: demos -> train vitacmotor and act (cpu preset) -> 
 
 def add_arguments(p):
     p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
-    p.add_argument("--demos", type=int, default=10, help="expert demonstrations to record")
-    p.add_argument("--steps", type=int, default=1500, help="training steps per policy")
+    p.add_argument("--demos", type=int, default=8, help="expert demonstrations to record")
+    p.add_argument("--steps", type=int, default=1000, help="training steps per policy")
     p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart in --out")
