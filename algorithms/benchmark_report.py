@@ -67,14 +67,20 @@ def bar_charts(report: dict, out: Path) -> list:
             trs = [r for r in rows if r["task"] == task]
             labels = [r["label"] if name != "robustness" else f"{r['label']}\n{r['lighting']}/{r['variation']}"
                       for r in trs]
-            ys = [100 * r["stages"]["whole_task"]["success"] for r in trs]
-            lo = [100 * (r["stages"]["whole_task"]["success"] - r["stages"]["whole_task"]["ci95"][0]) for r in trs]
-            hi = [100 * (r["stages"]["whole_task"]["ci95"][1] - r["stages"]["whole_task"]["success"]) for r in trs]
-            ax.bar(range(len(ys)), ys, yerr=[lo, hi], capsize=3, color="#4C72B0")
-            ax.set_xticks(range(len(ys)), labels, rotation=35, ha="right", fontsize=7)
-            ax.set_ylim(0, 100)
-            ax.set_ylabel("whole-task success (%)")
+            # grouped bars: one group per stage, one bar per method (robustness: whole task only)
+            stages = ["whole_task"] if name == "robustness" else list(trs[0]["stages"])
+            width = 0.8 / len(trs)
+            for j, (r, lab) in enumerate(zip(trs, labels)):
+                ys = [100 * r["stages"][s]["success"] for s in stages]
+                err = [[100 * (r["stages"][s]["success"] - r["stages"][s]["ci95"][0]) for s in stages],
+                       [100 * (r["stages"][s]["ci95"][1] - r["stages"][s]["success"]) for s in stages]]
+                xs = [i + (j - (len(trs) - 1) / 2) * width for i in range(len(stages))]
+                ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab)
+            ax.set_xticks(range(len(stages)), [STAGE_LABELS.get(s, s) for s in stages], fontsize=7)
+            ax.set_ylim(0, 105)
+            ax.set_ylabel("success (%), Wilson 95 % CI")
             ax.set_title(f"{task} ({trs[0]['episodes']} ep.)", fontsize=9)
+            ax.legend(fontsize=6)
         fig.suptitle(TITLES[name], fontsize=10)
         fig.tight_layout()
         p = out / f"{name}.png"
