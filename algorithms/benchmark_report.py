@@ -97,3 +97,34 @@ def write_report(out, report: dict) -> None:
         md += f"\nCell wall time (sum over cells): {report['cell_seconds_total'] / 3600:.2f} h.\n"
     (out / "benchmark.md").write_text(md)
     bar_charts(report, out)
+
+
+def report_from_evals(eval_dirs, table: str = "table1") -> dict:
+    """A report (the benchmark.json layout) from separate ``vitacbullet eval`` output folders."""
+    from vitacbullet.algorithms.benchmark import METHODS, TABLES
+    from vitacbullet.io import read_json
+
+    labels = {m: lab for lab, m in TABLES[table]["rows"].items()}
+    rows, episodes = [], set()
+    for d in eval_dirs:
+        r = read_json(Path(d) / "results.json", "evaluation results")
+        method = next((m for m, (p, o) in METHODS.items() if p == r["policy"] and o == {
+            k: v for k, v in r.get("options", {}).items() if k in ("fusion", "tactile_repr")}), r["policy"])
+        episodes.add(r["episodes"])
+        rows.append({"task": r["task"], "method": method, "label": labels.get(method, method),
+                     "episodes": r["episodes"], "failures": r["failures"],
+                     "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in r["stages"].items()}})
+    return {"preset": "see each run's config.json", "episodes_per_cell": "/".join(map(str, sorted(episodes))),
+            table: rows}
+
+
+if __name__ == "__main__":  # python -m vitacbullet.algorithms.benchmark_report OUT EVAL_DIR [EVAL_DIR ...]
+    import json
+    import sys
+
+    out = Path(sys.argv[1])
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report_from_evals(sys.argv[2:])
+    (out / "benchmark.json").write_text(json.dumps(rep, indent=2) + "\n")
+    write_report(out, rep)
+    print((out / "benchmark.md").read_text())
