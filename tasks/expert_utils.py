@@ -217,13 +217,24 @@ def quat_matrix(q) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-def upright_offset(tcp_quat, axis_in_tcp, yaw: float, offset, gain: float) -> np.ndarray:
+def upright_offset(tcp_quat, axis_in_tcp, yaw: float, offset, gain: float, blocked: bool = False) -> np.ndarray:
     """A TiltMover offset that turns a held object's axis (measured in the TCP frame) to world +z,
     blended ``gain`` of the way from the current ``offset``. Run it every step: an object in a soft
-    grasp creeps, and a one-off correction does not stay right."""
+    grasp creeps, and a one-off correction does not stay right.
+
+    ``blocked``: the object is held by its surroundings (a pencil tip in a hole), so the tool may lag
+    the command; then correct from the measured tool orientation (no wind-up), keeping the commanded yaw.
+    """
     world_axis = quat_matrix(tcp_quat) @ np.asarray(axis_in_tcp, float)
-    # the smallest rotation to vertical turns about a horizontal axis: applied to the commanded (not
-    # the measured) orientation, it corrects the tilt and leaves the yaw where it was commanded
-    commanded = _mul(down_quat(yaw), offset)
-    goal = _mul(quat_conj(down_quat(yaw)), _mul(quat_between(world_axis, [0.0, 0.0, 1.0]), commanded))
+    tilt_fix = quat_between(world_axis, [0.0, 0.0, 1.0])
+    if blocked:
+        measured = np.asarray(tcp_quat, float)
+        y_axis = quat_matrix(measured)[:, 1]  # the tool's y axis is the yawed world y
+        dyaw = yaw - (np.arctan2(y_axis[1], y_axis[0]) - np.pi / 2)
+        unyaw = np.array([0.0, 0.0, np.sin(dyaw / 2), np.cos(dyaw / 2)])
+        goal = _mul(quat_conj(down_quat(yaw)), _mul(unyaw, _mul(tilt_fix, measured)))
+    else:
+        # the smallest rotation to vertical turns about a horizontal axis: applied to the commanded (not
+        # the measured) orientation, it corrects the tilt and leaves the yaw where it was commanded
+        goal = _mul(quat_conj(down_quat(yaw)), _mul(tilt_fix, _mul(down_quat(yaw), offset)))
     return quat_slerp(offset, goal, gain)

@@ -115,38 +115,64 @@ def set_third_view(rig, eye, target, fov: float = 50.0) -> None:
 
 
 class GraspHold:
-    """Stops a grasped object's slow rotation in the soft pads: a weak fixed constraint to the TCP link,
-    made while both pads press the object and removed when the gripper lets go.
+    """Stops a grasped object's slow rotation in the soft pads: a constraint to the TCP link that holds
+    the object's orientation in the hand, made once the grasp is firm and removed when the gripper lets
+    go. Its position is re-anchored every control step, so it never holds the object in place: the pads'
+    friction carries the load, the fingers centre the object, and it still slides in the grasp under
+    a large force (the pads' shear stays physical).
 
-    Why: Bullet's contacts between a box pad and a thin cylinder give almost no torsional or rocking
-    resistance, so a held tube swings freely in the grasp (measured: 10-15 degrees while the arm moves).
-    The constraint's force limit (``max_force``, N) is far below the grip's friction capacity: friction
-    still carries the load, so the pads' shear and the object's slip under large forces stay physical.
+    Why: Bullet's contacts between box pads and a cylinder or a thin box give almost no torsional or
+    rocking resistance; a held tube or pencil swings and twists freely in the grasp (measured: 10-15
+    degrees while the arm moves, and runaway with a tool-tilt servo).
     """
 
-    def __init__(self, client, arm, body: int, max_force: float = 2.0, on_force: float = 3.0, off_force: float = 1.0):
+    def __init__(self, client, arm, body: int, max_force: float = 2.0, on_force: float = 3.0, off_force: float = 1.0,
+                 settle_steps: int = 6):
         self.c, self.arm, self.body = client, arm, body
         self.max_force, self.on_force, self.off_force = max_force, on_force, off_force
+        self.settle_steps = settle_steps
         self.cid = None
+        self._firm = 0
 
     def pad_forces(self):
         c, arm = self.c, self.arm
         return [sum(cp[9] for cp in c.getContactPoints(arm.uid, self.body, linkIndexA=link))
                 for link in arm.pad_links.values()]
 
+    def _relative(self):
+        c = self.c
+        tp, tq = self.arm.tcp_pose()
+        bp, bq = c.getBasePositionAndOrientation(self.body)
+        inv_p, inv_q = c.invertTransform(tp.tolist(), tq.tolist())
+        return c.multiplyTransforms(inv_p, inv_q, bp, bq)
+
     def update(self) -> None:
+        """Call once per control step. The constraint is made only after the grasp has been firm for
+        ``settle_steps`` steps, so that the fingers have centred the object."""
         f = min(self.pad_forces())
-        if self.cid is None and f >= self.on_force:
+        self._firm = self._firm + 1 if f >= self.on_force else 0
+        if self.cid is None and self._firm >= self.settle_steps:
             c = self.c
-            tp, tq = self.arm.tcp_pose()
-            bp, bq = c.getBasePositionAndOrientation(self.body)
-            inv_p, inv_q = c.invertTransform(tp.tolist(), tq.tolist())
-            rel_p, rel_q = c.multiplyTransforms(inv_p, inv_q, bp, bq)
+            rel_p, rel_q = self._relative()
             self.cid = c.createConstraint(self.arm.uid, self.arm.tcp_link, self.body, -1, c.JOINT_FIXED,
                                           [0, 0, 0], rel_p, [0, 0, 0], rel_q, [0, 0, 0, 1])
             c.changeConstraint(self.cid, maxForce=self.max_force)
+            self._anchor = rel_p  # the parent pivot: where the object was in the TCP frame
         elif self.cid is not None and f < self.off_force:
             self.release()
+        elif self.cid is not None:
+            self._follow()
+
+    def _follow(self) -> None:
+        """Move the child pivot so that the constraint's position error is zero now: it holds only the
+        object's orientation in the hand, never its position."""
+        c = self.c
+        tp, tq = self.arm.tcp_pose()
+        anchor = c.multiplyTransforms(tp.tolist(), tq.tolist(), list(self._anchor), [0, 0, 0, 1])[0]
+        bp, bq = c.getBasePositionAndOrientation(self.body)
+        inv_p, inv_q = c.invertTransform(bp, bq)
+        child = c.multiplyTransforms(inv_p, inv_q, anchor, [0, 0, 0, 1])[0]
+        c.changeConstraint(self.cid, jointChildPivot=list(child), maxForce=self.max_force)
 
     def release(self) -> None:
         if self.cid is not None:
