@@ -84,7 +84,7 @@ class PencilSharpening(Task):
         self.pencil = self._make_pencil(c)
         for _ in range(40):
             c.stepSimulation()
-        self.hold = GraspHold(c, self.arm, self.pencil)
+        self.hold = GraspHold(c, self.arm, self.pencil, settle_steps=6, follow=True)
         self.blade_sum, self.wall_sum, self.wall_vec_sum, self.n = 0.0, 0.0, np.zeros(3), 0
         self.blade_force, self.wall_force, self.wall_vec = 0.0, 0.0, np.zeros(3)
         self.progress = 0.0

@@ -115,22 +115,24 @@ def set_third_view(rig, eye, target, fov: float = 50.0) -> None:
 
 
 class GraspHold:
-    """Stops a grasped object's slow rotation in the soft pads: a constraint to the TCP link that holds
-    the object's orientation in the hand, made once the grasp is firm and removed when the gripper lets
-    go. Its position is re-anchored every control step, so it never holds the object in place: the pads'
-    friction carries the load, the fingers centre the object, and it still slides in the grasp under
-    a large force (the pads' shear stays physical).
+    """Stops a grasped object's slow rotation in the soft pads: a weak fixed constraint to the TCP link,
+    made once both pads press the object and removed when the gripper lets go. Its force limit
+    (``max_force``) is far below the grip's friction capacity, so friction still carries the load.
 
-    Why: Bullet's contacts between box pads and a cylinder or a thin box give almost no torsional or
-    rocking resistance; a held tube or pencil swings and twists freely in the grasp (measured: 10-15
-    degrees while the arm moves, and runaway with a tool-tilt servo).
+    ``follow=True`` re-anchors its position every control step: it then holds only the object's
+    orientation in the hand, never its position (the fingers centre the object, and it slides in the
+    grasp under a large force); ``settle_steps`` waits for the grasp to settle before making it.
+
+    Why: Bullet's contacts between box pads and a cylinder give almost no torsional or rocking
+    resistance; a held tube swings freely in the grasp (measured: 10-15 degrees while the arm moves,
+    and runaway with a tool-tilt servo).
     """
 
     def __init__(self, client, arm, body: int, max_force: float = 2.0, on_force: float = 3.0, off_force: float = 1.0,
-                 settle_steps: int = 6):
+                 settle_steps: int = 1, follow: bool = False):
         self.c, self.arm, self.body = client, arm, body
         self.max_force, self.on_force, self.off_force = max_force, on_force, off_force
-        self.settle_steps = settle_steps
+        self.settle_steps, self.follow = settle_steps, follow
         self.cid = None
         self._firm = 0
 
@@ -147,8 +149,7 @@ class GraspHold:
         return c.multiplyTransforms(inv_p, inv_q, bp, bq)
 
     def update(self) -> None:
-        """Call once per control step. The constraint is made only after the grasp has been firm for
-        ``settle_steps`` steps, so that the fingers have centred the object."""
+        """Call once per control step."""
         f = min(self.pad_forces())
         self._firm = self._firm + 1 if f >= self.on_force else 0
         if self.cid is None and self._firm >= self.settle_steps:
@@ -160,7 +161,7 @@ class GraspHold:
             self._anchor = rel_p  # the parent pivot: where the object was in the TCP frame
         elif self.cid is not None and f < self.off_force:
             self.release()
-        elif self.cid is not None:
+        elif self.cid is not None and self.follow:
             self._follow()
 
     def _follow(self) -> None:
