@@ -1,0 +1,201 @@
+"""The tube, lightbulb and pencil tasks: env API, expert success, failure reasons, object variation."""
+import numpy as np
+import pytest
+import torch
+
+from vitacbullet.envs.base import VitacEnv
+
+SMALL = dict(camera_hw=(32, 32), tactile_hw=(30, 40))
+TASKS = ("tube_collection", "lightbulb_insertion", "pencil_sharpening")
+
+torch.set_num_threads(1)
+
+
+def run(env, seed, steps=None, before=None, options=None):
+    """Step the env with its expert until the episode ends; ``before(env)`` runs after reset."""
+    obs, info = env.reset(seed=seed, options=options)
+    if before is not None:
+        before(env)
+    n = 0
+    while True:
+        obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+        n += 1
+        if term or trunc or (steps is not None and n >= steps):
+            return obs, info, n
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_gymnasium_checker_passes(task):
+    from gymnasium.utils.env_checker import check_env
+
+    env = VitacEnv(task, **SMALL)
+    try:
+        check_env(env, skip_render_check=False)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_torchrl_specs_and_task_keys(task):
+    from torchrl.envs import check_env_specs
+
+    from vitacbullet.envs import make_env
+
+    env = make_env(task, tmc=False, expert=True, **SMALL)
+    try:
+        check_env_specs(env)
+        td = env.reset()
+        for stage in env.task.stages:
+            assert ("stage", stage) in td.keys(True)
+        assert env.failures[1:-1] == env.task.failures  # "" first, "timeout" last
+        assert td["pixels", "third"].dtype == torch.uint8
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_same_seed_same_scene(task):
+    env = VitacEnv(task, **SMALL)
+    try:
+        a, ia = env.reset(seed=3)
+        env.reset(seed=4)
+        b, ib = env.reset(seed=3)
+        c, ic = env.reset(seed=4)
+    finally:
+        env.close()
+    assert np.array_equal(a["pixels"]["wrist"], b["pixels"]["wrist"])
+    for k, v in ia["privileged"].items():
+        assert np.array_equal(np.asarray(v), np.asarray(ib["privileged"][k])), k
+    assert any(not np.array_equal(np.asarray(v), np.asarray(ic["privileged"][k])) for k, v in ia["privileged"].items())
+
+
+@pytest.mark.parametrize("task,seed", [("tube_collection", 1), ("lightbulb_insertion", 2), ("pencil_sharpening", 3)])
+def test_expert_completes_the_task(task, seed):
+    env = VitacEnv(task, expert=True, **SMALL)
+    try:
+        _, info, n = run(env, seed)
+        assert info["failure"] == "" and info["success"], (info["failure"], info["stage"])
+        assert all(info["stage"].values()), info["stage"]
+        assert 150 <= n <= env.task.max_steps
+        c, t = env.rig.c, env.task
+        if task == "lightbulb_insertion":  # it lights: the cameras see the bulb turn yellow
+            from vitacbullet.tasks.lightbulb_insertion import LIT_RGBA
+
+            assert np.allclose(c.getVisualShapeData(t.bulb)[0][7], LIT_RGBA)
+        if task == "pencil_sharpening":  # the tip darkened
+            from vitacbullet.tasks.pencil_sharpening import GRAPHITE
+
+            tip_rgba = [s[7] for s in c.getVisualShapeData(t.pencil) if s[1] == 0][0]
+            assert np.allclose(tip_rgba, GRAPHITE, atol=0.02)
+        if task == "tube_collection":  # released standing in the rack, both holes passed
+            bottom, top = t.tube_ends()
+            assert top[2] - bottom[2] > 0.95 * t.obj["length"]
+    finally:
+        env.close()
+
+
+def test_tube_pushed_onto_the_plate_breaks(monkeypatch):
+    """A policy that misjudges the tube's pose in the hand by 2 cm and does not back off on contact."""
+    import vitacbullet.tasks.tube_collection as tube
+
+    monkeypatch.setattr(tube, "F_SEARCH", 1e9)
+    env = VitacEnv("tube_collection", expert=True, **SMALL)
+
+    def misjudge(env):
+        env._expert.est_noise = np.array([0.02, 0.0, 0.0])
+
+    try:
+        _, info, _ = run(env, 1, before=misjudge)
+        assert info["failure"] == "tube broken", info["failure"]
+        assert not info["stage"]["insert_1st_hole"] and env.task.max_force > tube.F_BREAK
+    finally:
+        env.close()
+
+
+def test_misaligned_bulb_jams(monkeypatch):
+    """A policy that turns the bulb 25 degrees wrong and keeps pushing without a search."""
+    import vitacbullet.tasks.lightbulb_insertion as bulb
+
+    monkeypatch.setattr(bulb, "F_BACKOFF", 1e9)
+    env = VitacEnv("lightbulb_insertion", expert=True, **SMALL)
+
+    def misturn(env):
+        env._expert.yaw_noise = np.radians(25)
+
+    try:
+        _, info, _ = run(env, 2, before=misturn)
+        assert info["failure"] == "jammed", info["failure"]
+        assert not info["stage"]["insert_light_on"] and not env.task.lit
+        assert abs(env.task.yaw_error()) > np.radians(10)
+    finally:
+        env.close()
+
+
+def test_pencil_shoved_sideways_breaks():
+    """Once the tip is in the hole, a policy blind to the shear shoves the hand 6 mm sideways: the lead
+    snaps on the hole's wall."""
+    env = VitacEnv("pencil_sharpening", expert=True, **SMALL)
+    try:
+        obs, info = env.reset(seed=3)
+        t = env.task
+        while not (t.depth() > 0.01 and np.linalg.norm(t.ends()[0][:2] - t.hole_xy()) < 0.003):
+            obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+            assert not (term or trunc)
+        m = env._expert.mover
+        m.pressing = True
+        goal = m.target + np.array([0.006, 0.0, -0.005])
+        for _ in range(40):
+            m.target = goal
+            obs, _, term, trunc, info = env.step(m._action(m.yaw, 0.0))
+            if term or trunc:
+                break
+        assert info["failure"] == "pencil broken", info["failure"]
+        assert np.linalg.norm(t.wall_vec[:2]) > 5.0 and t.progress < 1.0
+    finally:
+        env.close()
+
+
+def test_pencil_sharpening_needs_force_and_alignment():
+    """Touching the blade lightly does not sharpen: progress needs at least F_SHARP."""
+    from vitacbullet.tasks import pencil_sharpening as ps
+
+    env = VitacEnv("pencil_sharpening", expert=True, **SMALL)
+
+    def push_light(env):
+        env._expert.f_target = 0.6 * ps.F_SHARP
+
+    try:
+        _, info, _ = run(env, 3, steps=260, before=push_light)
+        assert env.task.blade_force > 0.3, "the expert should be pressing the blade by now"
+        assert env.task.progress == 0.0 and not info["stage"]["insert_sharpening"]
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("task,body", [("tube_collection", "tube"), ("lightbulb_insertion", "bulb"),
+                                       ("pencil_sharpening", "pencil")])
+def test_object_variation_changes_the_object(task, body):
+    env = VitacEnv(task, **SMALL)
+    try:
+        obs0, _ = env.reset(seed=5, options={"variation": "none"})
+        t = env.task
+        base = dict(t.obj)
+        rgba0 = env.rig.c.getVisualShapeData(getattr(t, body))[0][7]
+        obs1, _ = env.reset(seed=5, options={"variation": "object"})
+        rgba1 = env.rig.c.getVisualShapeData(getattr(t, body))[0][7]
+    finally:
+        env.close()
+    assert not np.allclose(rgba0, rgba1), "the object's colour should change"
+    size_keys = [k for k in ("radius", "height", "length") if k in base]
+    assert any(abs(base[k] - t.obj[k]) > 1e-4 for k in size_keys), "its size should change too"
+    assert not np.array_equal(obs0["pixels"]["wrist"], obs1["pixels"]["wrist"]) or \
+        not np.array_equal(obs0["pixels"]["third"], obs1["pixels"]["third"])
+
+
+def test_tube_is_pale_and_cylinder_variation_opaque():
+    from vitacbullet.tasks.tube_collection import CYLINDER, RACK_RGBA, TUBE
+
+    # "transparent": TinyRenderer ignores alpha, so the tube is drawn nearly in the rack's colour
+    assert np.abs(np.array(TUBE["rgba"][:3]) - RACK_RGBA[:3]).max() < 0.1
+    assert np.abs(np.array(CYLINDER["rgba"][:3]) - RACK_RGBA[:3]).max() > 0.4
+    assert CYLINDER["radius"] > TUBE["radius"]
