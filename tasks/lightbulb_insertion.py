@@ -2,7 +2,7 @@
 socket's orientation, and push its keyed plug into the socket until the contacts engage; it then lights.
 
 The plug is a flat box (12 x 4.5 mm) with a key on one side; the socket's slot has the matching notch,
-so the plug goes in at one yaw only, within about +-4 degrees, and with 0.5 mm of side clearance.
+so the plug goes in at one yaw only, within about +-5 degrees, and with 0.5 mm of side clearance.
 Pushed at a wrong yaw or off the slot, the plug rests on the socket's top: the force rises and nothing
 moves ("jammed" if it is held above F_JAM for JAM_STEPS). Fully in and pushed with at least F_CLICK for
 CLICK_STEPS, the contacts engage and the bulb lights (its colour turns bright yellow: the cameras see it).
@@ -158,7 +158,7 @@ class LightbulbInsertion(Task):
         self.jam = self.jam + 1 if self.force > F_JAM and self.depth() < 0.002 else 0
         if self.failure is None and self.jam >= JAM_STEPS:
             self.failure = "jammed"
-        if self.failure is None and self._stage_state.get("align_with_socket") is not None and self._dropped():
+        if self.failure is None and self._dropped():
             self.failure = "dropped bulb"
 
     def _dropped(self) -> bool:
@@ -220,7 +220,7 @@ class _BulbExpert:
 
     def __init__(self, task: LightbulbInsertion, rng):
         self.t, self.rng = task, rng
-        self.speed = float(rng.uniform(0.8, 1.2))
+        self.speed = float(rng.uniform(0.7, 1.0))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
         self.yaw_noise = float(rng.normal(0, np.radians(2.5)))  # error of the in-hand yaw estimate
         self.xy_noise = rng.normal(0, 0.0004, 2)
@@ -306,6 +306,8 @@ class _BulbExpert:
             elif t.force > F_BACKOFF and t.depth() < 0.002:  # on the socket's top: no progress
                 z = SOCKET_TOP + 0.0015
                 dyaw, dxy = next(search, (0.0, np.zeros(2)))
+                # the bulb may have turned in the grasp when it landed: estimate its yaw again
+                self.yaw = _wrap(t.socket_yaw - t.in_hand()[1] - self.yaw_noise)
                 for _ in range(3):
                     m.target = self._tcp_for_tip(np.array([*(self.socket[:2] + dxy), z]))
                     yield m._action(self.yaw + dyaw, 0.0)

@@ -8,7 +8,7 @@ What vision lacks, and touch gives:
   direction, its bottom at a random depth. The gripper takes it at a random height, so the tube's pose in
   the hand (tilt about the closing axis, length below the fingers) changes every episode. The tilt is the
   angle of the line the tube presses into the gel; the expert reads it as privileged state and tilts the
-  tool to hold the tube upright.
+  tool to hold the tube upright (scene_utils.GraspHold keeps the tube from swinging in the soft grasp).
 - The third-view camera looks over the robot's shoulder: while the gripper is above the rack the arm
   hides the rack's holes (measured with the segmentation mask), and the upper plate hides the lower hole.
 - The tube breaks under a contact force above F_BREAK from anything but the pads (a misaligned push
@@ -232,8 +232,8 @@ class _TubeExpert:
         hover = self.hole + np.array([0, 0, UPPER_Z + 0.035])
         yield from m.glide(self._tcp_for_bottom(hover) + np.array([0, 0, 0.02]), self.yaw, 0.0)
         yield from m.glide(self._tcp_for_bottom(hover), self.yaw, 0.0, speed=0.08 * self.speed)
-        # the tube swings in the grasp while the arm accelerates: read its in-hand pose now, just
-        # before inserting, and tilt the tool (slowly, twice) so the tube is upright
+        # read the tube's pose in the hand just before inserting (it may have moved on the way) and
+        # tilt the tool over 16 steps so that the tube is upright
         yield from m.hold(m.target, self.yaw, 0.0, steps=4)
         for _ in range(16):
             self._upright(0.25)
