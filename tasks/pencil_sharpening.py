@@ -281,6 +281,17 @@ class _PencilExpert:
         z = hover[2]
         pressing = 0
         while t.progress < 1.0 and pressing < 160:
+            if t.depth() > 0.004 and min(t.hold.pad_forces()) < 0.5:
+                # it slid out of the fingers but stands in the hole: take it again, pull it out, start over
+                yield from self._regrasp()
+                tip = t.ends()[0]
+                yield from m.glide(self._tcp_for_tip(np.array([*tip[:2], SHARP_H + 0.01])), self.yaw, 0.0, speed=0.03)
+                for _ in range(10):
+                    self._upright(0.3)
+                    m.target = self._tcp_for_tip(hover)
+                    yield m._action(self.yaw, 0.0)
+                z, aim, comply, pressing = hover[2], self.hole[:2].copy(), np.zeros(2), 0
+                continue
             inside = t.depth() > 0.004
             if inside and not pressing:  # sliding down the hole: yield to the walls' push (bounded)
                 comply = np.clip(comply + np.clip(0.0004 * t.wall_vec[:2], -0.0002, 0.0002), -0.0015, 0.0015)
@@ -304,6 +315,19 @@ class _PencilExpert:
             m.target = self._tcp_for_tip(np.array([*(aim + comply), z]), remeasure=not pressing)
             yield m._action(self.yaw, 0.0)
         self.hole[:2] = aim + comply
+
+    def _regrasp(self):
+        t, m = self.t, self.mover
+        m.pressing = False
+        yield from m.hold(m.target, self.yaw, 0.05, steps=4)
+        yield from m.go(m.target + np.array([0, 0, 0.03]), self.yaw, 0.05)
+        m.offset = np.array([0.0, 0.0, 0.0, 1.0])
+        _, top, _ = t.ends()
+        grasp = top - np.array([0, 0, self.rng.uniform(0.015, 0.025)])
+        yield from m.go(grasp + np.array([0, 0, 0.03]), self.yaw, 0.05)
+        yield from m.go(grasp, self.yaw, 0.05, speed=0.08)
+        yield from m.hold(grasp, self.yaw, 0.0, steps=10)
+        self.tip_local = None
 
     def __call__(self) -> np.ndarray:
         return next(self.plan)
