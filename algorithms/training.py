@@ -175,7 +175,9 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
                              "(--set lr=...) or check the dataset for NaN values")
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), float(hp["grad_clip"]))
+        # grad_clip <= 0 means "no clipping" (clip_grad_norm_ with 0 would zero every gradient)
+        clip = float(hp["grad_clip"]) if float(hp["grad_clip"]) > 0 else float("inf")
+        gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
         opt.step()
         sched.step()
         if hook is not None:

@@ -136,3 +136,15 @@ def test_cli_train_and_one_line_error(data, tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "already holds a checkpoint" in err and len(err.strip().splitlines()) == 1
+
+
+def test_grad_clip_zero_means_no_clipping(data, tmp_path):
+    from safetensors.torch import load_file
+
+    from vitacbullet.algorithms.checkpoint import resolve_checkpoint
+
+    train("act", data, tmp_path / "a", preset="tiny", steps=1, options={"grad_clip": 0}, progress=False)
+    train("act", data, tmp_path / "b", preset="tiny", steps=1, options={"grad_clip": 1e9}, progress=False)
+    wa = load_file(str(resolve_checkpoint(tmp_path / "a") / "model.safetensors"))
+    wb = load_file(str(resolve_checkpoint(tmp_path / "b") / "model.safetensors"))
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)  # 0 = off, not "multiply every gradient by 0"
