@@ -30,7 +30,7 @@ def run(args) -> int:
     b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],
                   methods=["act", "vitacmotor"], tables=["table1"], resume=args.resume, steps=args.steps,
                   workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress)
-    rep = b.run()
+    b.run()
     print()
     print((args.out / "benchmark.md").read_text())
     vids = sorted((args.out / "evals").rglob("*.mp4"))
@@ -39,5 +39,4 @@ def run(args) -> int:
         print(f"video: {vids[0]}")
     print(f"plot:  {args.out / 'table1.png'}")
     print(f"JSON:  {args.out / 'benchmark.json'}")
-    del rep
     return 0
