@@ -9,8 +9,6 @@ settings is written next to the MP4.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 HELP = "render raw | cumulative | transient | TMC panels from a tactile video into an MP4"
@@ -93,11 +91,11 @@ def _process(video: _Video, tmc, ref_pre, limit):
 
 
 def run(args) -> int:
-    import imageio
     import numpy as np
     from tqdm import tqdm
 
     from vitacbullet.analysis.viz import panels, robust_scale
+    from vitacbullet.video import write_mp4
     from vitacbullet.errors import VitacError
     from vitacbullet.io import write_json_atomic
     from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC
@@ -139,26 +137,15 @@ def run(args) -> int:
     upscale = max(1, int(math.ceil(240 / h)))
     fps = args.fps or float(video.meta.get("fps") or 30.0)
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=args.out.parent, prefix=f".{args.out.stem}.", suffix=".mp4")
-    os.close(fd)
-    try:
-        writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", quality=7,
-                                    pixelformat="yuv420p", macro_block_size=2)
-        try:
-            for raw, cum, tra, c in tqdm(_process(video, tmc, ref_pre, args.max_frames), total=n,
-                                         desc="tmc-video: render", unit="frame"):
-                img = panels(raw, cum, tra, c, scales["cumulative"], scales["transient"], scales["tmc"],
-                             style=args.flow_style, upscale=upscale)
-                H, W = img.shape[:2]
-                writer.append_data(np.ascontiguousarray(img[: H - H % 2, : W - W % 2]))
-        finally:
-            writer.close()
-        os.replace(tmp, args.out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    def rendered():
+        for raw, cum, tra, c in tqdm(_process(video, tmc, ref_pre, args.max_frames), total=n,
+                                     desc="tmc-video: render", unit="frame"):
+            img = panels(raw, cum, tra, c, scales["cumulative"], scales["transient"], scales["tmc"],
+                         style=args.flow_style, upscale=upscale)
+            H, W = img.shape[:2]
+            yield img[: H - H % 2, : W - W % 2]  # crop odd sizes (as before), so write_mp4 never pads
+
+    write_mp4(args.out, rendered(), fps=fps)
     meta = {"input": str(args.input), "output": str(args.out), "frames": n, "fps": fps,
             "reference_frame": args.reference_frame, "input_hw": [h, w], "upscale": upscale,
             "flow_style": args.flow_style, "scales": scales,
