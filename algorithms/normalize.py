@@ -5,14 +5,24 @@ import torch
 from torch import nn
 
 
+# Floor of a dim's scale (std, or half range), in the dims' own units: radians, metres, unit
+# quaternion. Proprio has dims that barely move in the demos (a wrist joint the expert never turns,
+# the tool quaternion's x/y/z, with stds of 1e-5 to 1e-3). With a 1e-4 floor they were amplified
+# 10–1000x, so a 1e-3 wobble in closed loop became an input many sigmas out of distribution and an
+# ACT checkpoint jumped to the wrong phase of the task at its second step (grasping thin air). Below
+# 1 cm / 0.01 rad a proprio dim carries no task information here, so it is kept near zero instead.
+MIN_SCALE = 1e-2
+
+
 class Normalizer(nn.Module):
     """Normalize one low-dimensional key (proprio or action).
 
     ``mode="mean_std"`` (ACT family) maps to zero mean, unit variance; ``mode="min_max"`` (Diffusion
-    Policy) maps the training range to [-1, 1]. Statistics come from the training split only.
+    Policy) maps the training range to [-1, 1]. Statistics come from the training split only. A
+    dim's scale never falls below ``eps`` (``MIN_SCALE`` by default; see there why).
     """
 
-    def __init__(self, dim: int, mode: str = "mean_std", eps: float = 1e-4):
+    def __init__(self, dim: int, mode: str = "mean_std", eps: float = MIN_SCALE):
         super().__init__()
         if mode not in ("mean_std", "min_max"):
             raise ValueError(f"unknown normalization mode {mode!r}; choose 'mean_std' or 'min_max'")
