@@ -72,7 +72,8 @@ def failure_counts(episodes: list) -> dict:
 
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
-             max_steps: int | None = None, task: str | None = None) -> dict:
+             max_steps: int | None = None, task: str | None = None, executor: str | None = None,
+             n_action_steps: int | None = None) -> dict:
     from tqdm import tqdm
 
     from vitacbullet.algorithms.checkpoint import load_policy
@@ -85,6 +86,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         raise VitacError("--episodes and --workers must be at least 1")
     torch.set_num_threads(1)
     policy = load_policy(checkpoint)
+    if executor is not None or n_action_steps is not None:  # else the checkpoint's own default
+        policy.set_executor(executor, n_action_steps)
     cfg = policy.config
     ckpt_task = cfg.get("task")
     if task is not None and ckpt_task is not None and task != ckpt_task:
@@ -96,7 +99,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     tcls = task_class(task)
     out = Path(out)
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
-                "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes}
+                "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
+                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps")}
     ep_dir = out / "episodes"
     if ep_dir.exists() and any(ep_dir.iterdir()) and not resume:
         raise VitacError(f"{out} already holds evaluation episodes; pass --resume or choose a new --out")
@@ -133,6 +137,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
             env.close()
     results = [done[k] for k in sorted(done) if k < episodes]
     summary = {"task": task, "policy": cfg["policy"], "options": cfg.get("options", {}),
+               "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
                "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
                "episodes": len(results), "stages": summarize(results, tcls.stages),
                "failures": failure_counts(results), "per_episode": results,

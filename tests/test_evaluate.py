@@ -54,3 +54,10 @@ def test_checkpoint_from_another_task_is_refused(tiny_checkpoint, tmp_path):
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(VitacError):
         evaluate(tmp_path / "nope", 1, tmp_path / "out", progress=False)
+
+
+def test_executor_override_is_recorded_and_checked(tiny_checkpoint, tmp_path):
+    r = evaluate(tiny_checkpoint, 1, tmp_path / "q", max_steps=3, progress=False, executor="queue", n_action_steps=2)
+    assert r["executor"] == "queue" and r["n_action_steps"] == 2
+    with pytest.raises(VitacError, match="unknown executor"):
+        evaluate(tiny_checkpoint, 1, tmp_path / "bad", max_steps=3, progress=False, executor="greedy")

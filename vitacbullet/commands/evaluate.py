@@ -18,6 +18,10 @@ def add_arguments(p):
     p.add_argument("--seed", type=int, default=0, help="selects the fixed list of episode seeds")
     p.add_argument("--task", default=None, help="defaults to the checkpoint's task; another one is an error")
     p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's)")
+    p.add_argument("--executor", default=None, choices=("queue", "ensemble"),
+                   help="how chunks are executed: temporal ensembling, or a queue of --n-action-steps actions "
+                        "(default: the checkpoint's config)")
+    p.add_argument("--n-action-steps", type=int, default=None, help="actions run from each chunk with --executor queue")
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
     p.add_argument("--no-progress", action="store_true")
 
@@ -27,7 +31,8 @@ def run(args) -> int:
 
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
-                 progress=not args.no_progress, max_steps=args.max_steps, task=args.task)
+                 progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
+                 executor=args.executor, n_action_steps=args.n_action_steps)
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
     print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"
