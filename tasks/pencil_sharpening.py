@@ -19,7 +19,8 @@ import numpy as np
 
 from vitacbullet.tasks.base import Task
 from vitacbullet.tasks.expert_utils import TiltMover, spiral_offsets, upright_offset
-from vitacbullet.tasks.scene_utils import GraspHold, boxes_body, cup, cylinder_visual, pad_contacts, plate_with_hole, yaw_quat
+from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, pad_contacts, plate_with_hole,
+                                           segment_in_frame, yaw_quat)
 
 PENCIL = dict(half=0.0035, length=0.15, mass=0.008, rgba=(0.95, 0.78, 0.15, 1.0))  # half = radius
 TIP = (PENCIL["half"], 0.006)  # the end that gets sharpened: radius, half length
@@ -188,13 +189,8 @@ class PencilSharpening(Task):
 
     def in_hand(self):
         """The tip in the TCP frame and the pencil's axis (tip -> top) in the TCP frame."""
-        c = self.rig.c
-        tp, tq = self.arm.tcp_pose()
-        inv_p, inv_q = c.invertTransform(tp.tolist(), tq.tolist())
         tip, top, _ = self.ends()
-        lt = np.array(c.multiplyTransforms(inv_p, inv_q, tip.tolist(), [0, 0, 0, 1])[0])
-        lp = np.array(c.multiplyTransforms(inv_p, inv_q, top.tolist(), [0, 0, 0, 1])[0])
-        return lt, (lp - lt) / np.linalg.norm(lp - lt)
+        return segment_in_frame(self.rig.c, *self.arm.tcp_pose(), tip, top)
 
     def privileged(self) -> dict:
         c = self.rig.c

@@ -90,6 +90,20 @@ def world_point(c, pos, quat, local) -> np.ndarray:
     return np.array(c.multiplyTransforms(list(pos), list(quat), list(local), [0, 0, 0, 1])[0])
 
 
+def pose_in_frame(c, frame_pos, frame_quat, pos, quat=(0, 0, 0, 1)):
+    """A world pose expressed in another frame (e.g. a held object in the TCP frame): (pos, quat)."""
+    inv_p, inv_q = c.invertTransform(list(frame_pos), list(frame_quat))
+    p, q = c.multiplyTransforms(inv_p, inv_q, list(pos), list(quat))
+    return np.array(p), np.array(q)
+
+
+def segment_in_frame(c, frame_pos, frame_quat, start, end):
+    """Two world points (a held object's ends) in another frame: (start, unit direction start -> end)."""
+    a = pose_in_frame(c, frame_pos, frame_quat, start)[0]
+    b = pose_in_frame(c, frame_pos, frame_quat, end)[0]
+    return a, (b - a) / np.linalg.norm(b - a)
+
+
 def env_contact_force(c, body: int, exclude: int):
     """Contact forces on ``body`` from everything except body ``exclude`` (e.g. the robot): the summed
     normal force (N) and the summed normal force vector acting on ``body`` (world frame)."""

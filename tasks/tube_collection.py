@@ -22,7 +22,7 @@ import numpy as np
 from vitacbullet.tasks.base import Task
 from vitacbullet.tasks.expert_utils import TiltMover, quat_between, spiral_offsets, upright_offset, wrap_half_turn
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, env_contact_force, pad_contacts,
-                                           plate_with_hole, set_third_view, yaw_quat)
+                                           plate_with_hole, segment_in_frame, set_third_view, yaw_quat)
 
 F_BREAK = 6.0  # N, control-step mean contact force on the tube (pads excluded) that breaks it
 F_SEARCH = 0.6  # N, the expert backs off and searches above this
@@ -180,13 +180,7 @@ class TubeCollection(Task):
 
     def in_hand_pose(self):
         """The tube's pose in the TCP frame: (position of its bottom, direction bottom->top)."""
-        c = self.rig.c
-        tcp_p, tcp_q = self.arm.tcp_pose()
-        inv_p, inv_q = c.invertTransform(tcp_p.tolist(), tcp_q.tolist())
-        bottom, top = self.tube_ends()
-        b = np.array(c.multiplyTransforms(inv_p, inv_q, bottom.tolist(), [0, 0, 0, 1])[0])
-        t = np.array(c.multiplyTransforms(inv_p, inv_q, top.tolist(), [0, 0, 0, 1])[0])
-        return b, (t - b) / np.linalg.norm(t - b)
+        return segment_in_frame(self.rig.c, *self.arm.tcp_pose(), *self.tube_ends())
 
     def privileged(self) -> dict:
         c = self.rig.c

@@ -11,6 +11,7 @@ import numpy as np
 
 from vitacbullet.tasks.base import Task
 from vitacbullet.tasks.expert_utils import Mover, down_quat
+from vitacbullet.tasks.scene_utils import pose_in_frame
 
 F_MIN, F_MAX = 1.0, 6.0  # N, the erasing window
 BOARD_HALF = (0.12, 0.16, 0.01)
@@ -116,11 +117,8 @@ class WhiteboardErasing(Task):
 
     def _eraser_pose_in_board(self):
         c = self.rig.c
-        pos, quat = c.getBasePositionAndOrientation(self.eraser)
-        inv_p, inv_q = c.invertTransform(self.board_pos.tolist(), self.board_quat.tolist())
-        lp, lq = c.multiplyTransforms(inv_p, inv_q, pos, quat)
-        yaw = c.getEulerFromQuaternion(lq)[2]
-        return np.array(lp), yaw
+        lp, lq = pose_in_frame(c, self.board_pos, self.board_quat, *c.getBasePositionAndOrientation(self.eraser))
+        return lp, c.getEulerFromQuaternion(lq.tolist())[2]
 
     def eraser_gap(self) -> float:
         """Clearance of the eraser's bottom above the board surface (m), in the board frame."""
