@@ -132,7 +132,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         env = _batched_env(fns)
         try:
             policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
-            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages)
+            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base)
         finally:
             env.close()
     results = [done[k] for k in sorted(done) if k < episodes]
@@ -156,7 +156,15 @@ def _batched_env(fns):
     return ParallelEnv(len(fns), fns, mp_start_method="fork")
 
 
-def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages):
+def _scalar_privileged(priv) -> dict:
+    """The task's scalar ground truth at the episode's end (forces, progress fractions), for analysis."""
+    return {k: round(float(v), 4) for k, v in priv.items() if v.numel() == 1 and k != "attempt"}
+
+
+def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base):
+    """Run episodes until every one in ``todo`` is written; ``base`` seeds each episode's policy noise."""
+    from vitacbullet.envs.torchrl_env import episode_seed
+
     from tqdm import tqdm
 
     from vitacbullet.episode_frames import compose_frame
@@ -165,7 +173,7 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
     bar = tqdm(total=len(todo), desc=f"eval {policy.config['policy']}", unit="ep", disable=not progress)
     remaining = set(todo)
     td = env.reset()
-    policy.reset()
+    policy.reset(seeds=[episode_seed(base, k) for k in td["privileged", "attempt"].tolist()])
     frames = {i: [] for i in range(env.batch_size[0])}
     steps = torch.zeros(env.batch_size[0], dtype=torch.long)
     try:
@@ -186,7 +194,8 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
                     rec = {"episode": k, "steps": int(steps[i]),
                            "stages": {s: bool(nxt["stage", s][i]) for s in stages},
                            "success": bool(nxt["success"][i]), "failure": names[int(nxt["failure"][i])],
-                           "final_tcp": [round(float(x), 6) for x in nxt["proprio"][i, 7:10]]}
+                           "final_tcp": [round(float(x), 6) for x in nxt["proprio"][i, 7:10]],
+                           "final": _scalar_privileged(nxt["privileged"][i])}
                     write_json_atomic(out / "episodes" / f"{k:04d}.json", rec)
                     done[k] = rec
                     remaining.discard(k)
@@ -198,7 +207,8 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
                 frames[i] = []
                 steps[i] = 0
             if ended.any():
-                policy.reset(torch.nonzero(ended).flatten().tolist())
+                rows = torch.nonzero(ended).flatten().tolist()
+                policy.reset(rows, seeds=[episode_seed(base, int(td_next["privileged", "attempt"][i])) for i in rows])
             td = td_next
     finally:
         bar.close()

@@ -116,7 +116,8 @@ class ChunkPolicy:
         self.executor = make_executor(c["executor"], c["chunk_size"], c.get("n_action_steps", 0),
                                       c.get("ensemble_coeff", 0.01))
 
-    def reset(self, env_ids=None):
+    def reset(self, env_ids=None, seeds=None):
+        """``seeds`` (per reset row) is for policies that sample; the ACT family's inference is deterministic."""
         if self.executor is not None:
             self.executor.reset(env_ids)
 
@@ -160,7 +161,7 @@ class ChunkPolicy:
         was_training = self.training
         self.eval()
         try:
-            action = self.executor(obs.batch_size[0], lambda rows: self.predict_chunk(obs[rows]))
+            action = self.executor(obs.batch_size[0], lambda rows: predict_rows(self.predict_chunk, obs, rows))
         finally:
             self.train(was_training)
         if not bool(torch.isfinite(action).all()):
@@ -168,6 +169,16 @@ class ChunkPolicy:
                              "(check the training loss curve) or its normalization stats are broken")
         td.set("action", action[0] if unbatched else action)
         return td
+
+
+def predict_rows(predict_chunk, obs: TensorDict, rows) -> torch.Tensor:
+    """Chunks for ``rows`` of ``obs``, one row at a time.
+
+    Why not one batched call: a GEMM's rounding depends on the batch size (1e-7 here), and contact
+    dynamics amplify that to millimetres within a few steps, so an episode's outcome would depend on
+    which other episodes shared its batch (the worker count, a resume). Row by row, it does not.
+    """
+    return torch.cat([predict_chunk(obs[int(r):int(r) + 1]) for r in rows], 0)
 
 
 def exp_weights(n: int, coeff: float = 0.01) -> torch.Tensor:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
@@ -216,6 +217,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         """Seed the generator of inference noise (same seed, same actions)."""
         self._act_seed = int(seed)
         self._act_gen = None
+        self._row_gens = {}  # env row -> generator of its current episode (see reset(seeds=...))
 
     def _generator(self, device) -> torch.Generator:
         if self._act_gen is None or self._act_gen.device != torch.device(device):
@@ -366,12 +368,32 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
             obs = obs.unsqueeze(1).expand(obs.batch_size[0], self.cfg.n_obs_steps)
         return self.sample(obs).cpu()
 
-    def reset(self, env_ids=None) -> None:
-        """Forget queued actions and the observation history of all envs, or of ``env_ids`` (indices or mask)."""
+    def _predict_rows(self, hist: TensorDict, rows) -> torch.Tensor:
+        """Chunks for ``rows``; rows with their own generator are sampled one by one (batch-invariant)."""
+        if not self._row_gens:
+            return self.predict_chunk(hist[rows.to(hist.device)])
+        return torch.cat([self.sample(hist[int(r):int(r) + 1], self._row_gens.get(int(r))).cpu() for r in rows], 0)
+
+    def reset(self, env_ids=None, seeds=None) -> None:
+        """Forget queued actions and the observation history of all envs, or of ``env_ids`` (indices or mask).
+
+        ``seeds`` (one per reset row, e.g. the episodes' seeds): each row then draws its inference noise
+        from its own generator, so an episode's actions do not depend on which other episodes share
+        the batch (worker count, resume). Without seeds, all rows share the policy's generator.
+        """
         if env_ids is not None:
             env_ids = torch.as_tensor(env_ids)
             env_ids = torch.nonzero(env_ids).flatten() if env_ids.dtype == torch.bool else env_ids.long().flatten()
         super().reset(env_ids)
+        if env_ids is None:
+            self._row_gens = {}
+        rows = env_ids.tolist() if env_ids is not None else list(range(len(seeds) if seeds is not None else 0))
+        for i, r in enumerate(rows):
+            if seeds is None:
+                self._row_gens.pop(int(r), None)
+            else:
+                state = np.random.SeedSequence([self._act_seed, int(seeds[i])]).generate_state(1)[0]
+                self._row_gens[int(r)] = torch.Generator(device=self.action_norm.shift.device).manual_seed(int(state))
         if env_ids is None or self._hist is None:
             self._hist = self._hist_count = None
         else:
@@ -412,7 +434,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         was_training = self.training
         self.eval()
         try:
-            action = self.executor(obs.batch_size[0], lambda rows: self.predict_chunk(hist[rows.to(hist.device)]))
+            action = self.executor(obs.batch_size[0], lambda rows: self._predict_rows(hist, rows))
         finally:
             self.train(was_training)
         td.set("action", action[0] if unbatched else action)

@@ -161,7 +161,8 @@ class WhiteboardErasing(Task):
     def privileged(self) -> dict:
         c = self.rig.c
         pos, quat = c.getBasePositionAndOrientation(self.eraser)
-        return {"board_force": np.float32(self.force), "eraser_pose": np.array([*pos, *quat], np.float32),
+        return {"board_force": np.float32(self.force), "max_board_force": np.float32(self.max_force),
+                "eraser_pose": np.array([*pos, *quat], np.float32),
                 "board_pose": np.concatenate([self.board_pos, self.board_quat]).astype(np.float32),
                 "erased_fraction": np.float32(self.erased.mean())}
 

@@ -21,6 +21,7 @@ def test_eval_writes_results_video_and_is_deterministic(tiny_checkpoint, tmp_pat
     for s in a["stages"].values():
         assert 0.0 <= s["ci95"][0] <= s["success"] <= s["ci95"][1] <= 1.0
     assert all(e["failure"] == "timeout" and e["steps"] == 8 for e in a["per_episode"])
+    assert all({"erased_fraction", "max_board_force"} <= set(e["final"]) for e in a["per_episode"])
     # same seeds -> same outcomes, whatever the worker count
     assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
     assert a["seeds"] == b["seeds"] and len(set(a["seeds"])) == 3
@@ -61,3 +62,14 @@ def test_executor_override_is_recorded_and_checked(tiny_checkpoint, tmp_path):
     assert r["executor"] == "queue" and r["n_action_steps"] == 2
     with pytest.raises(VitacError, match="unknown executor"):
         evaluate(tiny_checkpoint, 1, tmp_path / "bad", max_steps=3, progress=False, executor="greedy")
+
+
+def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
+    """Each episode samples its diffusion noise from its own seeded generator (not one shared by the batch)."""
+    from vitacbullet.algorithms.training import train
+
+    ckpt = tmp_path / "dp"
+    train("dp", tiny_demos[0], ckpt, preset="tiny", steps=2, progress=False)
+    a = evaluate(ckpt, 3, tmp_path / "a", workers=2, max_steps=10, progress=False)
+    b = evaluate(ckpt, 3, tmp_path / "b", workers=1, max_steps=10, progress=False)
+    assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
