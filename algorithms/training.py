@@ -96,7 +96,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     from vitacbullet.algorithms.registry import policy_class
     from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, dataset_info, load_dataset,
                                           split_by_episode)
-    from vitacbullet.io import write_json_atomic
+    from vitacbullet.io import read_json, write_json_atomic
 
     check_choice("preset", preset, PRESETS)
     out = Path(out)
@@ -198,8 +198,16 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     bar.close()
     if start >= end and not ckpt.has_checkpoint(out):
         save(end)
+    seconds = time.perf_counter() - t0
+    earlier = read_json(out / "train_summary.json", "training summary") if (out / "train_summary.json").exists() else {}
+    if start >= end and earlier.get("steps_done") == end:
+        return earlier  # a finished run resumed again: nothing trained, keep its record (and its times)
     summary = {"policy": policy, "preset": preset, "options": options, "steps_done": max(start, end),
-               "total_steps": total, "train": last, "val": val, "seconds": time.perf_counter() - t0,
+               "total_steps": total, "train": last or earlier.get("train"), "val": val or earlier.get("val"),
+               "seconds": seconds,
+               # wall time over every invocation of this run (a killed and resumed run adds up)
+               "seconds_total": seconds + (float(earlier.get("seconds_total", earlier.get("seconds", 0.0)))
+                                           if resume else 0.0),
                "checkpoint": str(ckpt.resolve_checkpoint(out))}
     write_json_atomic(out / "train_summary.json", summary)
     return summary

@@ -1,6 +1,7 @@
 """Checkpoint round trip, bit-exact --resume, clear errors for corrupt or mismatched checkpoints, the CLI."""
 import json
 import os
+
 import pytest
 import torch
 
@@ -52,7 +53,12 @@ def test_resume_is_bit_exact(data, tmp_path):
     train("vitacmotor", data, tmp_path / "straight", preset="tiny", steps=12, options=opts, progress=False)
     train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, stop_after=6)
     assert resolve_checkpoint(tmp_path / "split").name == "step_00000006"
-    train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, resume=True)
+    first = json.loads((tmp_path / "split" / "train_summary.json").read_text())
+    s2 = train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, resume=True)
+    assert s2["steps_done"] == 12 and s2["seconds_total"] > first["seconds"]  # wall time adds up over the kill
+    # resuming a finished run trains nothing and keeps its record
+    assert train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False,
+                 resume=True)["seconds_total"] == s2["seconds_total"]
     a, b = load_weights(resolve_checkpoint(tmp_path / "straight")), load_weights(resolve_checkpoint(tmp_path / "split"))
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     c = load_weights(tmp_path / "split" / "checkpoints" / "step_00000006")
