@@ -225,4 +225,10 @@ def results_markdown(summary: dict) -> str:
                      f"{100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f} % |")
     if summary["failures"]:
         lines += ["", "Failures: " + ", ".join(f"{k}: {v}" for k, v in summary["failures"].items())]
+    finals = [e["final"] for e in summary["per_episode"] if e.get("final")]
+    if finals:  # the task's ground truth at each episode's end: how close the failures came
+        lines += ["", "| at episode end | mean | min | max |", "|---|---|---|---|"]
+        for k in sorted(set().union(*finals)):
+            v = [f[k] for f in finals if k in f]
+            lines.append(f"| {k} | {sum(v) / len(v):.3g} | {min(v):.3g} | {max(v):.3g} |")
     return "\n".join(lines) + "\n"

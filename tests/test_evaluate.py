@@ -26,7 +26,8 @@ def test_eval_writes_results_video_and_is_deterministic(tiny_checkpoint, tmp_pat
     assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
     assert a["seeds"] == b["seeds"] and len(set(a["seeds"])) == 3
     assert (tmp_path / "a" / "videos" / "episode_000.mp4").stat().st_size > 1000
-    assert "whole_task" in (tmp_path / "a" / "results.md").read_text()
+    md = (tmp_path / "a" / "results.md").read_text()
+    assert "whole_task" in md and "| erased_fraction |" in md
     json.loads((tmp_path / "a" / "results.json").read_text())
 
 
