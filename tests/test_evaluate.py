@@ -74,3 +74,15 @@ def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
     a = evaluate(ckpt, 3, tmp_path / "a", workers=2, max_steps=10, progress=False)
     b = evaluate(ckpt, 3, tmp_path / "b", workers=1, max_steps=10, progress=False)
     assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
+
+
+def test_touch_sensitivity_sees_touch_only_where_a_policy_reads_it(tiny_demos, tiny_checkpoint, tmp_path):
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.analysis.touch_sensitivity import touch_sensitivity
+
+    run = tmp_path / "vm"
+    train("vitacmotor", tiny_demos[0], run, preset="tiny", steps=2, progress=False)
+    r = touch_sensitivity(run, tiny_demos[0], val_fraction=0.5)
+    assert r["episodes"] == 1 and r["mean_abs_delta_joints"] > 0 and "tmc/left" in r["touch_keys"]
+    with pytest.raises(VitacError, match="reads no tactile input"):
+        touch_sensitivity(tiny_checkpoint, tiny_demos[0])
