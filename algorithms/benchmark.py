@@ -165,12 +165,14 @@ class Benchmark:
         return self._cell(path, run)
 
     # ---------------------------------------------------------------- the whole run
-    def run(self) -> dict:
+    def run(self, report_only: bool = False) -> dict:
+        """Run every cell not finished yet, then write the tables; ``report_only``: tables from the
+        finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
         t0 = time.time()
         done = set()
         for cells in self.cells.values():
             for cell in cells:
-                if cell not in done:
+                if cell not in done and not report_only:
                     self.evaluate(*cell)
                     done.add(cell)
         report = self.report()
@@ -190,8 +192,11 @@ class Benchmark:
             rows = []
             labels = {m: lab for lab, m in TABLES[name]["rows"].items()}
             for task, method, lighting, variation in cells:
-                rec = read_json(self.out / "evals" / task / method / f"{lighting}-{variation}" / "cell.json",
-                                "benchmark cell")["result"]
+                marker = self.out / "evals" / task / method / f"{lighting}-{variation}" / "cell.json"
+                if not marker.exists():  # only with report_only: a cell not run (yet)
+                    rep.setdefault("missing", []).append([name, task, method, lighting, variation])
+                    continue
+                rec = read_json(marker, "benchmark cell")["result"]
                 row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
                        "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
                        "failures": rec["failures"]}

@@ -27,16 +27,17 @@ def markdown(report: dict) -> str:
         if not rows:
             continue
         lines += [f"### {TITLES[name]}", ""]
-        if name == "robustness":
-            conds = sorted({(r["lighting"], r["variation"]) for r in rows})
-            head = ["task", "method"] + [f"lighting {l}" if v == "none" else f"variation {v}" for l, v in conds]
-            lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        if name == "robustness":  # one row per method and condition, every stage (whole task alone is often 0)
             for task in dict.fromkeys(r["task"] for r in rows):
-                for label in dict.fromkeys(r["label"] for r in rows if r["task"] == task):
-                    cells = {(r["lighting"], r["variation"]): r for r in rows if r["task"] == task and r["label"] == label}
-                    lines.append(f"| {task} | {label} | " + " | ".join(
-                        _pct(cells[c]["stages"]["whole_task"]) if c in cells else "–" for c in conds) + " |")
-            lines.append("")
+                trs = [r for r in rows if r["task"] == task]
+                stages = list(trs[0]["stages"])
+                lines += [f"**{task}** ({trs[0]['episodes']} episodes)", "",
+                          "| method | condition | " + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
+                          "|---|---|" + "---|" * len(stages)]
+                for r in trs:
+                    lines.append(f"| {r['label']} | {_condition(r)} | "
+                                 + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
+                lines.append("")
             continue
         for task in dict.fromkeys(r["task"] for r in rows):
             trs = [r for r in rows if r["task"] == task]
@@ -47,7 +48,13 @@ def markdown(report: dict) -> str:
             for r in trs:
                 lines.append(f"| {r['label']} | " + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
             lines.append("")
+    if report.get("missing"):
+        lines += ["Cells not run (yet): " + ", ".join(f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"]), ""]
     return "\n".join(lines) + "\n"
+
+
+def _condition(row) -> str:
+    return f"lighting {row['lighting']}" if row["variation"] == "none" else f"variation {row['variation']}"
 
 
 def bar_charts(report: dict, out: Path) -> list:
@@ -65,10 +72,9 @@ def bar_charts(report: dict, out: Path) -> list:
         fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
         for ax, task in zip(axes[0], tasks):
             trs = [r for r in rows if r["task"] == task]
-            labels = [r["label"] if name != "robustness" else f"{r['label']}\n{r['lighting']}/{r['variation']}"
-                      for r in trs]
-            # grouped bars: one group per stage, one bar per method (robustness: whole task only)
-            stages = ["whole_task"] if name == "robustness" else list(trs[0]["stages"])
+            labels = [r["label"] if name != "robustness" else f"{r['label']}, {_condition(r)}" for r in trs]
+            # grouped bars: one group per stage, one bar per method (robustness: per method and condition)
+            stages = list(trs[0]["stages"])
             width = 0.8 / len(trs)
             for j, (r, lab) in enumerate(zip(trs, labels)):
                 ys = [100 * r["stages"][s]["success"] for s in stages]

@@ -38,3 +38,9 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path):
     assert marker.stat().st_mtime_ns == stamp  # finished cells are not redone
     assert rep2["table1"] == rep["table1"]
     json.loads((tmp_path / "benchmark.json").read_text())
+    assert "| TactileACT | lighting temporal |" in (tmp_path / "benchmark.md").read_text()
+    # report only: tables from the finished cells; a cell never run is listed, not run
+    rep3 = Benchmark(tmp_path, resume=True, **dict(kw, methods=["tactile_act", "vitacmotor"])).run(report_only=True)
+    assert not (tmp_path / "runs" / "whiteboard_erasing" / "vitacmotor").exists()
+    assert ["table1", "whiteboard_erasing", "vitacmotor", "none", "none"] in rep3["missing"]
+    assert rep3["table1"] == rep["table1"] and "Cells not run" in (tmp_path / "benchmark.md").read_text()

@@ -19,6 +19,8 @@ def add_arguments(p):
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--report-only", action="store_true",
+                   help="only rebuild the tables from the finished cells in --out (implies --resume)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -26,9 +28,10 @@ def run(args) -> int:
     from vitacbullet.algorithms.benchmark import Benchmark
 
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
-                  tables=args.tables, resume=args.resume, steps=args.steps, workers=args.workers, seed=args.seed,
+                  tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
+                  seed=args.seed,
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps)
-    b.run()
+    b.run(report_only=args.report_only)
     print((args.out / "benchmark.md").read_text())
     print(f"wrote {args.out / 'benchmark.json'}, {args.out / 'benchmark.md'} and bar charts in {args.out}")
     return 0
