@@ -12,7 +12,7 @@ TITLES = {"table1": "Table 1: per-stage success of all methods",
           "table2": "Table 2: ablation of TMC and MoT (ViTacMotor)",
           "table3": "Table 3: tactile representations embedded in ACT and DP (whiteboard erasing)",
           "table4": "Table 4: fusion strategies (ViTacMotor with TMC)",
-          "robustness": "Robustness: lighting and object variations (whole-task success)"}
+          "robustness": "Robustness: lighting and object variations (per-stage success)"}
 
 
 def _pct(v) -> str:
