@@ -27,29 +27,22 @@ def markdown(report: dict) -> str:
         if not rows:
             continue
         lines += [f"### {TITLES[name]}", ""]
-        if name == "robustness":  # one row per method and condition, every stage (whole task alone is often 0)
-            for task in dict.fromkeys(r["task"] for r in rows):
-                trs = [r for r in rows if r["task"] == task]
-                stages = list(trs[0]["stages"])
-                lines += [f"**{task}** ({trs[0]['episodes']} episodes)", "",
-                          "| method | condition | " + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
-                          "|---|---|" + "---|" * len(stages)]
-                for r in trs:
-                    lines.append(f"| {r['label']} | {_condition(r)} | "
-                                 + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
-                lines.append("")
-            continue
+        # robustness: one row per method and condition, every stage (whole task alone is often 0)
+        cond = name == "robustness"
         for task in dict.fromkeys(r["task"] for r in rows):
             trs = [r for r in rows if r["task"] == task]
             stages = list(trs[0]["stages"])
             lines += [f"**{task}** ({trs[0]['episodes']} episodes)", "",
-                      "| method | " + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
-                      "|---|" + "---|" * len(stages)]
+                      "| method | " + ("condition | " if cond else "")
+                      + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
+                      "|---|" + ("---|" if cond else "") + "---|" * len(stages)]
             for r in trs:
-                lines.append(f"| {r['label']} | " + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
+                lines.append(f"| {r['label']} | " + (f"{_condition(r)} | " if cond else "")
+                             + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
             lines.append("")
     if report.get("missing"):
-        lines += ["Cells not run (yet): " + ", ".join(f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"]), ""]
+        missing = (f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"])
+        lines += ["Cells not run (yet): " + ", ".join(missing), ""]
     return "\n".join(lines) + "\n"
 
 

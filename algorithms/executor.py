@@ -161,7 +161,8 @@ class ChunkPolicy:
         was_training = self.training
         self.eval()
         try:
-            action = self.executor(obs.batch_size[0], lambda rows: predict_rows(self.predict_chunk, obs, rows))
+            action = self.executor(obs.batch_size[0],
+                                   lambda rows: predict_rows(lambda r: self.predict_chunk(obs[r:r + 1]), rows))
         finally:
             self.train(was_training)
         if not bool(torch.isfinite(action).all()):
@@ -171,14 +172,14 @@ class ChunkPolicy:
         return td
 
 
-def predict_rows(predict_chunk, obs: TensorDict, rows) -> torch.Tensor:
-    """Chunks for ``rows`` of ``obs``, one row at a time.
+def predict_rows(predict_row, rows) -> torch.Tensor:
+    """Chunks for ``rows``, one row at a time: ``predict_row(r)`` gives row r's chunk (1, K, A).
 
     Why not one batched call: a GEMM's rounding depends on the batch size (1e-7 here), and contact
     dynamics amplify that to millimetres within a few steps, so an episode's outcome would depend on
     which other episodes shared its batch (the worker count, a resume). Row by row, it does not.
     """
-    return torch.cat([predict_chunk(obs[int(r):int(r) + 1]) for r in rows], 0)
+    return torch.cat([predict_row(int(r)) for r in rows], 0)
 
 
 def exp_weights(n: int, coeff: float = 0.01) -> torch.Tensor:

@@ -31,7 +31,7 @@ from vitacbullet.algorithms.base import Policy
 from vitacbullet.algorithms.configuration_diffusion import ADAM_BETAS, DiffusionConfig, make_config
 from vitacbullet.algorithms.ema import EMA
 from vitacbullet.algorithms.encoders import ResNet18, SpatialSoftmax, resize
-from vitacbullet.algorithms.executor import ChunkPolicy
+from vitacbullet.algorithms.executor import ChunkPolicy, predict_rows
 from vitacbullet.algorithms.normalize import Normalizer
 from vitacbullet.algorithms.schedulers import NoiseSchedule
 from vitacbullet.algorithms.unet1d import ConditionalUnet1D
@@ -372,7 +372,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         """Chunks for ``rows``; rows with their own generator are sampled one by one (batch-invariant)."""
         if not self._row_gens:
             return self.predict_chunk(hist[rows.to(hist.device)])
-        return torch.cat([self.sample(hist[int(r):int(r) + 1], self._row_gens.get(int(r))).cpu() for r in rows], 0)
+        return predict_rows(lambda r: self.sample(hist[r:r + 1], self._row_gens.get(r)).cpu(), rows)
 
     def reset(self, env_ids=None, seeds=None) -> None:
         """Forget queued actions and the observation history of all envs, or of ``env_ids`` (indices or mask).
