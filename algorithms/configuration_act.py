@@ -26,6 +26,11 @@ ACT_FAMILY = ("act", "act_t", "tactile_act", "vitacmotor")
 # decoder_semantics: "all_layers" feeds every decoder layer in sequence (the fix); "first_layer_only"
 # reproduces the original ACT code, which read the first layer's output (act#10/#25/#52).
 DECODER_SEMANTICS = ("all_layers", "first_layer_only")
+# action_frame: "absolute" regresses the joint targets themselves (ACT); "relative" regresses each chunk
+# entry minus the current joint/gripper proprio, normalized per chunk step. Absolute targets spread
+# over the whole workspace (std ≈ 0.28 rad on the whiteboard demos), so a small normalized error is
+# millimetres at the tool; the next step's offset from the current joints has std ≈ 0.012 rad.
+ACTION_FRAMES = ("absolute", "relative")
 
 
 @dataclass
@@ -51,6 +56,7 @@ class ACTConfig:
     corr_resnet_width: int = 0  # ResNet width for the 1-2 channel TMC/flow maps (0 = resnet_width)
     backbone_norm: str = "group"  # from scratch, no pretrained BN statistics; GroupNorm has no train/eval gap
     decoder_semantics: str = "all_layers"
+    action_frame: str = "absolute"
     executor: str = "ensemble"  # "ensemble" (temporal ensembling, query every step) | "queue"
     n_action_steps: int = 0  # queue executor: actions run per chunk (0 = the whole chunk)
     ensemble_coeff: float = 0.01
@@ -127,6 +133,7 @@ def make_act_config(name: str, preset: str, info: dict, options: dict) -> tuple[
                     proprio_dim=int(info["proprio_dim"]), action_dim=int(info["action_dim"]), **kw)
     check_choice("decoder_semantics", cfg.decoder_semantics, DECODER_SEMANTICS)
     check_choice("executor", cfg.executor, ("ensemble", "queue"))
+    check_choice("action_frame", cfg.action_frame, ACTION_FRAMES)
     if cfg.hidden % cfg.heads:
         raise VitacError(f"hidden {cfg.hidden} must be divisible by heads {cfg.heads}")
     return cfg, train

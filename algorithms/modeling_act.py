@@ -23,7 +23,8 @@ from vitacbullet.algorithms.encoders import ResNet18, resize
 from vitacbullet.algorithms.executor import ChunkPolicy
 from vitacbullet.algorithms.mot import FusionEncoder
 from vitacbullet.algorithms.normalize import Normalizer
-from vitacbullet.data.dataset import key_str, key_tuple
+from vitacbullet.data.dataset import action_chunks, key_str, key_tuple
+from vitacbullet.schema import action_reference_index
 
 
 def sine_pos_2d(h: int, w: int, d: int, temperature: float = 10000.0) -> torch.Tensor:
@@ -143,7 +144,11 @@ class ACTPolicy(ChunkPolicy, Policy):
         self.query_pos = nn.Parameter(torch.randn(cfg.chunk_size, d) * 0.02)
         self.action_head = nn.Linear(d, cfg.action_dim)
         self.proprio_norm = Normalizer(p, "mean_std")
-        self.action_norm = Normalizer(cfg.action_dim, "mean_std")
+        # relative actions: statistics per (chunk step, dim), since the offset grows along the chunk
+        self.relative = cfg.action_frame == "relative"
+        self.action_norm = Normalizer(cfg.action_dim * (cfg.chunk_size if self.relative else 1), "mean_std")
+        self.register_buffer("action_ref", torch.tensor(action_reference_index(cfg.action_dim)) if self.relative
+                             else torch.zeros(0, dtype=torch.long), persistent=False)
         self.register_buffer("tmc_scale", torch.ones(1))  # fitted: std of TMC over training frames
         self.register_buffer("flow_scale", torch.ones(1))
         obs_keys = ["proprio"] + [key_str(k) for g in self.groups for k in g["keys"]]
@@ -184,7 +189,11 @@ class ACTPolicy(ChunkPolicy, Policy):
     def fit_stats(self, td: TensorDict, max_frames: int = 2000) -> dict:
         """Normalization statistics from the TRAINING frames (stored as buffers); returns a summary."""
         self.proprio_norm.fit(td["proprio"].clone())
-        self.action_norm.fit(td["action"].clone())
+        if self.relative:
+            chunk, _ = action_chunks(td["action"].clone(), td["episode"].clone(), self.cfg.chunk_size)
+            self.action_norm.fit(self._offset(chunk, td["proprio"].clone()).flatten(1))
+        else:
+            self.action_norm.fit(td["action"].clone())
         n = td.batch_size[0]
         idx = torch.linspace(0, n - 1, min(n, max_frames)).round().long().unique()
         for kind, buf in (("tmc", self.tmc_scale), ("flow", self.flow_scale)):
@@ -273,8 +282,24 @@ class ACTPolicy(ChunkPolicy, Policy):
             tgt = layer(tgt, qpos, memory, pos)
         return self.action_head(self.decoder_norm(tgt)), mu, logvar
 
+    # ---- action frames: absolute joint targets, or offsets from the current joints (per chunk step) ----
+    def _offset(self, chunk: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        return chunk.float() - proprio.float()[:, self.action_ref][:, None]
+
+    def normalize_chunk(self, chunk: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        """Env-unit chunk (B, K, A) -> the normalized regression target."""
+        if not self.relative:
+            return self.action_norm(chunk.float())
+        return self.action_norm(self._offset(chunk, proprio).flatten(1)).view(chunk.shape)
+
+    def unnormalize_chunk(self, pred: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
+        """Normalized prediction (B, K, A) -> env-unit chunk."""
+        if not self.relative:
+            return self.action_norm.inverse(pred)
+        return self.action_norm.inverse(pred.flatten(1)).view(pred.shape) + proprio.float()[:, self.action_ref][:, None]
+
     def loss(self, batch: TensorDict) -> TensorDict:
-        target = self.action_norm(batch["action_chunk"].float())
+        target = self.normalize_chunk(batch["action_chunk"], batch["proprio"])
         is_pad = batch["action_is_pad"]
         pred, mu, logvar = self(batch, target, is_pad)
         valid = (~is_pad).unsqueeze(-1).to(pred.dtype)
@@ -287,5 +312,6 @@ class ACTPolicy(ChunkPolicy, Policy):
         """Action chunk (B, K, A) in env units with z = 0."""
         dev = self.query_pos.device
         keys = [key_tuple(k) for k in self.config["obs_keys"]]
-        pred, _, _ = self(obs.select(*keys).to(dev))
-        return self.action_norm.inverse(pred).cpu()
+        obs = obs.select(*keys).to(dev)
+        pred, _, _ = self(obs)
+        return self.unnormalize_chunk(pred, obs.get("proprio")).cpu()

@@ -76,7 +76,9 @@ class ImageEncoder(nn.Module):
         self.out = nn.Linear(self.pool.out_features, feature_dim)
 
     def forward(self, x):
-        return F.relu(self.out(self.pool(self.backbone(x))))
+        # no activation after the projection, as in robomimic's VisualCore: a ReLU here left about half
+        # of the features of a cpu-preset checkpoint at zero for every input (dead, so no gradient)
+        return self.out(self.pool(self.backbone(x)))
 
 
 class DiffusionNet(nn.Module):

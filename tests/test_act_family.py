@@ -28,7 +28,7 @@ def l1_at_inference(policy, td):
     policy.eval()
     with torch.no_grad():
         pred, _, _ = policy(td.clone())
-    target, valid = policy.action_norm(chunk), (~pad)[..., None].float()
+    target, valid = policy.normalize_chunk(chunk, td["proprio"]), (~pad)[..., None].float()
     denom = valid.sum() * target.shape[-1]
     return float(((pred - target).abs() * valid).sum() / denom), float((target.abs() * valid).sum() / denom)
 
@@ -103,10 +103,34 @@ def test_loss_ignores_padded_entries_and_kl_is_summed(small):
     torch.testing.assert_close(l_a["loss_l1"], l_b["loss_l1"])
     torch.testing.assert_close(l_a["loss_kl"], l_b["loss_kl"])
     torch.testing.assert_close(l_a["loss_kl"], p.cfg.beta * l_a["kl"])
-    mu, logvar = p._encode_latent(p.proprio_norm(batch["proprio"]), p.action_norm(batch["action_chunk"]),
+    mu, logvar = p._encode_latent(p.proprio_norm(batch["proprio"]), p.normalize_chunk(batch["action_chunk"], batch["proprio"]),
                                   batch["action_is_pad"])
     kl = sum(-0.5 * (1 + lv - m ** 2 - lv.exp()).sum() for m, lv in zip(mu, logvar)) / len(mu)
     torch.testing.assert_close(l_a["kl"], kl)
+
+
+def test_relative_action_frame(small, one_episode, tmp_path):
+    """Relative chunks: normalized per chunk step around the current joints, and back to env units exactly."""
+    p, td = _policy(small, "act", action_frame="relative")
+    chunk, _ = action_chunks(td["action"].clone(), td["episode"].clone(), p.cfg.chunk_size)
+    prop = td["proprio"].clone()
+    target = p.normalize_chunk(chunk, prop)
+    torch.testing.assert_close(p.unnormalize_chunk(target, prop), chunk.float(), atol=1e-5, rtol=0)
+    # the target ignores where the arm is: shifting joints and actions together leaves it unchanged
+    shift = torch.zeros_like(prop)
+    shift[:, p.action_ref] = 0.3
+    torch.testing.assert_close(p.normalize_chunk(chunk + 0.3, prop + shift), target, atol=1e-4, rtol=0)
+    # statistics per chunk step (the offset's spread grows along a real chunk), from the offsets themselves
+    scale = p.action_norm.scale.view(p.cfg.chunk_size, -1)
+    for k in (0, p.cfg.chunk_size - 1):
+        off = chunk[:, k] - prop[:, p.action_ref]
+        torch.testing.assert_close(scale[k], off.std(0).clamp_min(0.01))
+    assert p.config["action_frame"] == "relative"
+    # it trains, and a relative checkpoint predicts around the proprio it is given
+    l1, mean_l1 = _fit("act", one_episode, tmp_path / "rel", steps=300, action_frame="relative")
+    assert l1 < 0.15 * mean_l1, (l1, mean_l1)
+    with pytest.raises(VitacError, match="unknown action_frame"):
+        _policy(small, "act", action_frame="delta")
 
 
 def test_decoder_semantics_flag(small):

@@ -26,6 +26,17 @@ PROPRIO_PER_ARM = ARM_DOF + 1 + 7
 # action per arm: 6 absolute joint targets and a gripper command (target opening in m)
 ACTION_PER_ARM = ARM_DOF + 1
 
+
+def action_reference_index(action_dim: int) -> list[int]:
+    """Proprio indices of the quantity each action dim commands (joint i -> joint i, gripper -> opening).
+
+    Relative actions (``action_frame="relative"``) are the action minus these proprio entries.
+    """
+    n_arms, rest = divmod(action_dim, ACTION_PER_ARM)
+    if rest:
+        raise ValueError(f"action dim {action_dim} is not a multiple of {ACTION_PER_ARM} (joints + gripper per arm)")
+    return [a * PROPRIO_PER_ARM + i for a in range(n_arms) for i in range(ACTION_PER_ARM)]
+
 TASKS = {
     "tube_collection": "vitacbullet/TubeCollection-v0",
     "lightbulb_insertion": "vitacbullet/LightbulbInsertion-v0",
