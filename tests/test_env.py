@@ -73,6 +73,35 @@ def test_same_seed_same_observations(env):
         a[0]["pixels"]["third"], c[0]["pixels"]["third"])
 
 
+def test_action_noise_perturbs_execution_not_labels():
+    """DART recording: executed joints drift (seeded), the expert's labels react, the noise-free env is unchanged."""
+    def rollout(noise, steps=25):
+        e = VitacEnv("whiteboard_erasing", expert=True, action_noise=noise, **SMALL)
+        try:
+            obs, info = e.reset(seed=3)
+            props, labels = [], []
+            for _ in range(steps):
+                a = info["privileged"]["expert_action"]
+                labels.append(a)
+                obs, _, _, _, info = e.step(a)
+                props.append(obs["proprio"][:6])
+            return np.array(props), np.array(labels)
+        finally:
+            e.close()
+    p0, l0 = rollout(0.0)
+    p1, l1 = rollout(0.01)
+    p1b, l1b = rollout(0.01)
+    np.testing.assert_array_equal(p1, p1b)  # seeded: same seed, same perturbation
+    drift = np.abs(p1 - p0).max()
+    assert 1e-3 < drift < 0.1, drift  # the arm was pushed off the plan ...
+    assert np.abs(l1 - l0).max() > 1e-4  # ... and the expert's next targets responded to it
+    # with the noise off, the noise stream is never spawned: same trajectory as a plain env
+    p0b, _ = rollout(0.0)
+    np.testing.assert_array_equal(p0, p0b)
+    with pytest.raises(VitacError, match="action_noise"):
+        VitacEnv("whiteboard_erasing", action_noise=-1.0, **SMALL)
+
+
 def test_lighting_changes_cameras_not_tactile(env):
     # step until the pads touch the eraser, so the tactile images carry contact
     base, info = run_expert(env, 3, 45, options={"lighting": "none"})

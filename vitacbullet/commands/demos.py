@@ -18,6 +18,9 @@ def add_arguments(p):
     p.add_argument("--camera-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
     p.add_argument("--tactile-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
     p.add_argument("--lighting", default="none", help="lighting randomization during recording")
+    p.add_argument("--action-noise", type=float, default=0.0, metavar="RAD",
+                   help="DART-style noise injection: perturb the executed joint targets by correlated noise of "
+                        "this std (rad) while recording the expert's clean actions (default 0: off)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -29,6 +32,8 @@ def env_kwargs_from(args) -> dict:
         kw["tactile_hw"] = tuple(args.tactile_hw)
     if getattr(args, "lighting", "none") != "none":
         kw["lighting"] = args.lighting
+    if getattr(args, "action_noise", 0.0):
+        kw["action_noise"] = float(args.action_noise)
     return kw
 
 

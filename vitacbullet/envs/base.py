@@ -13,7 +13,8 @@ import numpy as np
 from gymnasium import spaces
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.schema import CAMERA_HW, LIGHTING_MODES, SENSOR_PRESETS, TACTILE_HW, VARIATIONS
+from vitacbullet.schema import (ACTION_PER_ARM, ARM_DOF, CAMERA_HW, LIGHTING_MODES, SENSOR_PRESETS, TACTILE_HW,
+                                VARIATIONS)
 from vitacbullet.sim.lighting import sample_lighting
 from vitacbullet.sim.rig import Rig
 
@@ -26,7 +27,7 @@ class VitacEnv(gym.Env):
     def __init__(self, task: str = "whiteboard_erasing", lighting: str = "none", variation: str = "none",
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
                  max_steps: int | None = None, sensor: str | None = None, expert: bool = False,
-                 render_mode: str | None = "rgb_array"):
+                 render_mode: str | None = "rgb_array", action_noise: float = 0.0):
         from vitacbullet.tasks import make_task
 
         check_choice("lighting mode", lighting, LIGHTING_MODES)
@@ -38,6 +39,9 @@ class VitacEnv(gym.Env):
         self.task = make_task(task)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
+        if not np.isfinite(action_noise) or action_noise < 0:
+            raise VitacError(f"action_noise must be a finite std in rad >= 0, got {action_noise!r}")
+        self.action_noise = float(action_noise)
         self.max_steps = int(max_steps or self.task.max_steps)
         self.rig = Rig(num_arms=self.task.num_arms, physics_hz=physics_hz, control_hz=control_hz,
                        camera_hw=camera_hw, tactile_hw=tactile_hw, sensor=sensor or self.task.sensor)
@@ -76,10 +80,15 @@ class VitacEnv(gym.Env):
         self.rig.reset_sensors(rng_sensor)
         self._t = 0
         self._expert = self.task.expert(rng_expert) if self.expert_on else None
+        if self.action_noise > 0:  # its own stream, spawned only when used: noise-free episodes are unchanged
+            self._noise_rng, = self.np_random.spawn(1)
+            self._noise = np.zeros(len(self.rig.arms) * ARM_DOF)
         obs, tactile = self._observe()
         return obs, self._info(self.task.evaluate(), tactile)
 
     def step(self, action):
+        if self.action_noise > 0:
+            action = self._perturb(action)
         self.rig.step(action)
         self.task.after_control_step()
         self._t += 1
@@ -91,6 +100,22 @@ class VitacEnv(gym.Env):
         if truncated and ev["failure"] is None:
             ev = dict(ev, failure="timeout")
         return obs, reward, terminated, truncated, self._info(ev, tactile)
+
+    # DART-style noise injection (Laskey et al. 2017) for recording demos: the executed joint targets
+    # drift by temporally correlated noise (AR(1), correlation 0.9 per step, stationary std
+    # ``action_noise`` rad; grippers untouched) while the dataset keeps the action that was asked for.
+    # The expert plans from the perturbed state, so its next labels show how to recover: the states a
+    # learned policy drifts into are then covered by the demonstrations.
+    NOISE_RHO = 0.9
+
+    def _perturb(self, action):
+        rho = self.NOISE_RHO
+        eps = self._noise_rng.normal(0.0, self.action_noise, self._noise.shape)
+        self._noise = rho * self._noise + np.sqrt(1 - rho ** 2) * eps
+        a = self.rig.check_action(action).copy()  # shape/NaN errors first, as without noise
+        for i in range(len(self.rig.arms)):
+            a[i * ACTION_PER_ARM:i * ACTION_PER_ARM + ARM_DOF] += self._noise[i * ARM_DOF:(i + 1) * ARM_DOF]
+        return a
 
     def _observe(self):
         t = self._t * self.rig.dt
