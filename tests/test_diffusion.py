@@ -332,3 +332,17 @@ def test_training_loop_checkpoint_round_trip_and_bit_exact_resume_with_ema(tmp_p
     assert tuple(state["optimizer"]["param_groups"][0]["betas"]) == (0.95, 0.999)  # param_groups() reached AdamW
     td, _ = load_dataset(data)
     assert policy.act(td[:3].clone())["action"].shape == (3, 7)
+
+
+def test_image_encoder_features_all_carry_gradient():
+    """Every output feature of the keypoint encoder reaches the backbone (robomimic's VisualCore has no
+    activation after its projection; a ReLU there zeroed, and froze, about half the features)."""
+    from vitacbullet.algorithms.modeling_diffusion import ImageEncoder
+
+    torch.manual_seed(0)
+    enc = ImageEncoder(3, 8, 8, 16)
+    feats = enc(torch.rand(4, 3, 96, 96))  # a 3×3 map, as at the cpu preset
+    conv = enc.backbone.conv1.weight
+    for j in range(feats.shape[1]):
+        g, = torch.autograd.grad(feats[:, j].sum(), conv, retain_graph=True)
+        assert g.abs().sum() > 0, f"feature {j} has no gradient"
