@@ -199,3 +199,20 @@ def test_tube_is_pale_and_cylinder_variation_opaque():
     assert np.abs(np.array(TUBE["rgba"][:3]) - RACK_RGBA[:3]).max() < 0.1
     assert np.abs(np.array(CYLINDER["rgba"][:3]) - RACK_RGBA[:3]).max() > 0.4
     assert CYLINDER["radius"] > TUBE["radius"]
+
+
+def test_expert_tolerance_probe_restores_constants():
+    from vitacbullet.analysis.expert_tolerance import expert_tolerance
+    from vitacbullet.errors import VitacError
+    import vitacbullet.tasks.whiteboard_erasing as wb
+
+    k0 = wb.BOARD_K
+    out = expert_tolerance("whiteboard_erasing", [0.0, 0.01], episodes=1, constants={"BOARD_K": 500}, max_steps=8)
+    assert [r["noise_rad"] for r in out["results"]] == [0.0, 0.01]
+    assert all(r["episodes"] == 1 and r["successes"] + sum(r["failures"].values()) == 1 for r in out["results"])
+    assert out["results"][0]["failures"] == {"timeout": 1}  # 8 steps end in a timeout, whatever the noise
+    assert wb.BOARD_K == k0  # the override is undone
+    with pytest.raises(VitacError, match="no constant 'BOARD_Q'"):
+        expert_tolerance("whiteboard_erasing", [0.0], episodes=1, constants={"BOARD_Q": 1})
+    with pytest.raises(VitacError, match="not a number"):
+        expert_tolerance("whiteboard_erasing", [0.0], episodes=1, constants={"REGIONS": 1})

@@ -1,0 +1,90 @@
+"""How much execution error does a task tolerate? The scripted expert's success under action noise.
+
+The expert runs closed loop with privileged feedback (e.g. the true board force), while the env
+perturbs the joint targets it executes by the correlated noise of ``--action-noise`` (the DART noise
+of ``vitacbullet demos``). A task whose expert fails at a noise level far below a learned policy's
+error cannot show which policy senses better: success there is decided by precision. ``--constant``
+overrides a task module's constant for the probe (e.g. ``BOARD_K=500``), to see which parameter
+sets the tolerance; it changes nothing on disk.
+
+    python -m vitacbullet.analysis.expert_tolerance --task whiteboard_erasing --noise 0 0.001 0.002
+        [--episodes 6] [--seed 1000] [--constant BOARD_K=500] [--max-steps N]
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+
+def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
+                     max_steps: int | None = None) -> dict:
+    from vitacbullet.envs.base import VitacEnv
+    from vitacbullet.errors import VitacError
+    from vitacbullet.tasks import task_class
+
+    module = importlib.import_module(task_class(task).__module__)
+    saved = {}
+    try:
+        for name, value in (constants or {}).items():
+            if not hasattr(module, name):
+                raise VitacError(f"{module.__name__} has no constant {name!r}; see the task's module for its names")
+            if not isinstance(getattr(module, name), (int, float)):
+                raise VitacError(f"{module.__name__}.{name} is not a number; --constant overrides scalar constants only")
+            saved[name] = getattr(module, name)
+            setattr(module, name, type(saved[name])(value))
+        rows = []
+        for noise in noises:
+            env = VitacEnv(task, expert=True, action_noise=float(noise), camera_hw=(32, 32), tactile_hw=(30, 40),
+                           max_steps=max_steps)
+            try:
+                outcomes = []
+                for k in range(episodes):  # the same seeds at every noise level: same initial states
+                    _, info = env.reset(seed=seed + k)
+                    for _ in range(env.max_steps):
+                        _, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+                        if term or trunc:
+                            break
+                    outcomes.append({"success": bool(info["success"]), "failure": info["failure"]})
+            finally:
+                env.close()
+            fails = {}
+            for o in outcomes:
+                if not o["success"]:
+                    fails[o["failure"]] = fails.get(o["failure"], 0) + 1
+            rows.append({"noise_rad": float(noise), "successes": sum(o["success"] for o in outcomes),
+                         "episodes": episodes, "failures": fails})
+    finally:
+        for name, value in saved.items():
+            setattr(module, name, value)
+    return {"task": task, "seed": seed, "constants": dict(constants or {}), "results": rows}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--task", required=True)
+    p.add_argument("--noise", type=float, nargs="+", required=True, help="action-noise std(s) in rad")
+    p.add_argument("--episodes", type=int, default=6)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--constant", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a task module constant for this probe (repeatable)")
+    a = p.parse_args(argv)
+    from vitacbullet.errors import VitacError
+
+    try:
+        constants = {}
+        for item in a.constant:
+            if "=" not in item:
+                raise VitacError(f"--constant wants NAME=VALUE, got {item!r}")
+            k, v = item.split("=", 1)
+            constants[k] = float(v)
+        print(json.dumps(expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps), indent=1))
+    except VitacError as e:
+        print(f"error: {e}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
