@@ -8,7 +8,9 @@ overrides a task module's constant for the probe (e.g. ``BOARD_K=500``), to see 
 sets the tolerance; it changes nothing on disk.
 
     python -m vitacbullet.analysis.expert_tolerance --task whiteboard_erasing --noise 0 0.001 0.002
-        [--episodes 6] [--seed 1000] [--constant BOARD_K=500] [--max-steps N]
+        [--episodes 6] [--seed 1000] [--constant BOARD_K=500] [--max-steps N] [--out FILE.json]
+
+The JSON goes to ``--out`` (pybullet prints to stdout, so stdout carries a summary line per level).
 """
 from __future__ import annotations
 
@@ -69,6 +71,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--constant", action="append", default=[], metavar="NAME=VALUE",
                    help="override a task module constant for this probe (repeatable)")
+    p.add_argument("--out", default=None, help="write the results JSON here")
     a = p.parse_args(argv)
     from vitacbullet.errors import VitacError
 
@@ -79,7 +82,15 @@ def main(argv=None) -> int:
                 raise VitacError(f"--constant wants NAME=VALUE, got {item!r}")
             k, v = item.split("=", 1)
             constants[k] = float(v)
-        print(json.dumps(expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps), indent=1))
+        out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps)
+        if a.out:
+            from vitacbullet.io import write_json_atomic
+            write_json_atomic(a.out, out)
+        for r in out["results"]:
+            print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} expert successes, "
+                  f"failures {r['failures']}")
+        if a.out:
+            print(f"wrote {a.out}")
     except VitacError as e:
         print(f"error: {e}")
         return 2
