@@ -17,3 +17,14 @@ def check_choice(what: str, value, allowed: Iterable) -> None:
     allowed = list(allowed)
     if value not in allowed:
         raise VitacError(f"unknown {what} {value!r}; choose one of: {', '.join(map(str, allowed))}")
+
+
+def run_script(fn, prog: str) -> int:
+    """Run a module's ``main`` body: a VitacError becomes one line on stderr and exit status 2."""
+    import sys
+
+    try:
+        return int(fn() or 0)
+    except VitacError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2

@@ -73,28 +73,28 @@ def main(argv=None) -> int:
                    help="override a task module constant for this probe (repeatable)")
     p.add_argument("--out", default=None, help="write the results JSON here")
     a = p.parse_args(argv)
+    from vitacbullet.errors import run_script
+
+    return run_script(lambda: _report(a), "expert_tolerance")
+
+
+def _report(a) -> None:
     from vitacbullet.errors import VitacError
 
-    try:
-        constants = {}
-        for item in a.constant:
-            if "=" not in item:
-                raise VitacError(f"--constant wants NAME=VALUE, got {item!r}")
-            k, v = item.split("=", 1)
-            constants[k] = float(v)
-        out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps)
-        if a.out:
-            from vitacbullet.io import write_json_atomic
-            write_json_atomic(a.out, out)
-        for r in out["results"]:
-            print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} expert successes, "
-                  f"failures {r['failures']}")
-        if a.out:
-            print(f"wrote {a.out}")
-    except VitacError as e:
-        print(f"error: {e}")
-        return 2
-    return 0
+    constants = {}
+    for item in a.constant:
+        if "=" not in item:
+            raise VitacError(f"--constant wants NAME=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        constants[k] = float(v)
+    out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps)
+    if a.out:
+        from vitacbullet.io import write_json_atomic
+        write_json_atomic(a.out, out)
+    for r in out["results"]:
+        print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} expert successes, failures {r['failures']}")
+    if a.out:
+        print(f"wrote {a.out}")
 
 
 if __name__ == "__main__":

@@ -72,14 +72,10 @@ def main(argv=None) -> int:
     p.add_argument("--grasp-stage", default="grasp_eraser")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    from vitacbullet.errors import VitacError
+    from vitacbullet.errors import run_script
 
-    try:
-        print(json.dumps(touch_sensitivity(a.checkpoint, a.data, a.force_key, a.grasp_stage), indent=1))
-    except VitacError as e:
-        print(f"error: {e}")
-        return 2
-    return 0
+    return run_script(lambda: print(json.dumps(touch_sensitivity(a.checkpoint, a.data, a.force_key, a.grasp_stage),
+                                               indent=1)), "touch_sensitivity")
 
 
 if __name__ == "__main__":
