@@ -152,9 +152,17 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         if int(state["total_steps"]) != total:
             print(f"note: resuming a {state['total_steps']}-step schedule as a {total}-step one (not bit-exact)")
 
+    # wall time of earlier invocations, kept in every checkpoint: a run killed before it wrote its
+    # summary still counts the time up to its last checkpoint when resumed
+    earlier = read_json(out / "train_summary.json", "training summary") if (out / "train_summary.json").exists() else {}
+    prior = 0.0
+    if state is not None:
+        prior = float(state.get("seconds_elapsed", earlier.get("seconds_total", earlier.get("seconds", 0.0))))
+
     def save(step):
         ts = {"step": step, "total_steps": total, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-              "rng_torch": torch.get_rng_state(), "rng_sampler": gen.get_state()}
+              "rng_torch": torch.get_rng_state(), "rng_sampler": gen.get_state(),
+              "seconds_elapsed": prior + time.perf_counter() - t0}
         if torch.cuda.is_available():
             ts["rng_cuda"] = torch.cuda.get_rng_state_all()
         return ckpt.save_checkpoint(out, model, step, ts, keep_last=int(hp.get("keep_last", 2)))
@@ -199,15 +207,13 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     if start >= end and not ckpt.has_checkpoint(out):
         save(end)
     seconds = time.perf_counter() - t0
-    earlier = read_json(out / "train_summary.json", "training summary") if (out / "train_summary.json").exists() else {}
     if start >= end and earlier.get("steps_done") == end:
         return earlier  # a finished run resumed again: nothing trained, keep its record (and its times)
     summary = {"policy": policy, "preset": preset, "options": options, "steps_done": max(start, end),
                "total_steps": total, "train": last or earlier.get("train"), "val": val or earlier.get("val"),
                "seconds": seconds,
                # wall time over every invocation of this run (a killed and resumed run adds up)
-               "seconds_total": seconds + (float(earlier.get("seconds_total", earlier.get("seconds", 0.0)))
-                                           if resume else 0.0),
+               "seconds_total": seconds + prior,
                "checkpoint": str(ckpt.resolve_checkpoint(out))}
     write_json_atomic(out / "train_summary.json", summary)
     return summary

@@ -56,6 +56,13 @@ def test_resume_is_bit_exact(data, tmp_path):
     first = json.loads((tmp_path / "split" / "train_summary.json").read_text())
     s2 = train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False, resume=True)
     assert s2["steps_done"] == 12 and s2["seconds_total"] > first["seconds"]  # wall time adds up over the kill
+    # a kill before any summary was written: the time up to the last checkpoint still counts
+    train("vitacmotor", data, tmp_path / "killed", preset="tiny", steps=12, options=opts, progress=False, stop_after=6)
+    t_first = json.loads((tmp_path / "killed" / "train_summary.json").read_text())["seconds"]
+    (tmp_path / "killed" / "train_summary.json").unlink()
+    s3 = train("vitacmotor", data, tmp_path / "killed", preset="tiny", steps=12, options=opts, progress=False,
+               resume=True)
+    assert s3["seconds_total"] > s3["seconds"] + 0.5 * t_first
     # resuming a finished run trains nothing and keeps its record
     assert train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False,
                  resume=True)["seconds_total"] == s2["seconds_total"]
