@@ -283,8 +283,12 @@ class ACTPolicy(ChunkPolicy, Policy):
         return self.action_head(self.decoder_norm(tgt)), mu, logvar
 
     # ---- action frames: absolute joint targets, or offsets from the current joints (per chunk step) ----
+    def _reference(self, proprio: torch.Tensor) -> torch.Tensor:
+        """(B, 1, A): the current joints/gripper each action dim is relative to."""
+        return proprio.float()[:, self.action_ref][:, None]
+
     def _offset(self, chunk: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
-        return chunk.float() - proprio.float()[:, self.action_ref][:, None]
+        return chunk.float() - self._reference(proprio)
 
     def normalize_chunk(self, chunk: torch.Tensor, proprio: torch.Tensor) -> torch.Tensor:
         """Env-unit chunk (B, K, A) -> the normalized regression target."""
@@ -296,7 +300,7 @@ class ACTPolicy(ChunkPolicy, Policy):
         """Normalized prediction (B, K, A) -> env-unit chunk."""
         if not self.relative:
             return self.action_norm.inverse(pred)
-        return self.action_norm.inverse(pred.flatten(1)).view(pred.shape) + proprio.float()[:, self.action_ref][:, None]
+        return self.action_norm.inverse(pred.flatten(1)).view(pred.shape) + self._reference(proprio)
 
     def loss(self, batch: TensorDict) -> TensorDict:
         target = self.normalize_chunk(batch["action_chunk"], batch["proprio"])

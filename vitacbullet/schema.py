@@ -37,6 +37,7 @@ def action_reference_index(action_dim: int) -> list[int]:
         raise ValueError(f"action dim {action_dim} is not a multiple of {ACTION_PER_ARM} (joints + gripper per arm)")
     return [a * PROPRIO_PER_ARM + i for a in range(n_arms) for i in range(ACTION_PER_ARM)]
 
+
 TASKS = {
     "tube_collection": "vitacbullet/TubeCollection-v0",
     "lightbulb_insertion": "vitacbullet/LightbulbInsertion-v0",

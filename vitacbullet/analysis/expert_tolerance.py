@@ -21,6 +21,7 @@ import json
 
 def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
                      max_steps: int | None = None) -> dict:
+    from vitacbullet.algorithms.evaluation import failure_counts
     from vitacbullet.envs.base import VitacEnv
     from vitacbullet.errors import VitacError
     from vitacbullet.tasks import task_class
@@ -50,12 +51,8 @@ def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, con
                     outcomes.append({"success": bool(info["success"]), "failure": info["failure"]})
             finally:
                 env.close()
-            fails = {}
-            for o in outcomes:
-                if not o["success"]:
-                    fails[o["failure"]] = fails.get(o["failure"], 0) + 1
             rows.append({"noise_rad": float(noise), "successes": sum(o["success"] for o in outcomes),
-                         "episodes": episodes, "failures": fails})
+                         "episodes": episodes, "failures": failure_counts(outcomes)})
     finally:
         for name, value in saved.items():
             setattr(module, name, value)
