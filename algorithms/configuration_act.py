@@ -28,8 +28,8 @@ ACT_FAMILY = ("act", "act_t", "tactile_act", "vitacmotor")
 DECODER_SEMANTICS = ("all_layers", "first_layer_only")
 # action_frame: "absolute" regresses the joint targets themselves (ACT); "relative" regresses each chunk
 # entry minus the current joint/gripper proprio, normalized per chunk step. Absolute targets spread
-# over the whole workspace (std ≈ 0.28 rad on the whiteboard demos), so a small normalized error is
-# millimetres at the tool; the next step's offset from the current joints has std ≈ 0.012 rad.
+# over the whole workspace (std up to 0.29 rad on the whiteboard demos), so a small normalized error is
+# millimetres at the tool; the next step's offset from the current joints has std 0.010–0.013 rad.
 ACTION_FRAMES = ("absolute", "relative")
 
 
