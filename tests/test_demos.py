@@ -82,3 +82,8 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     r = subprocess.run([sys.executable, "-m", "vitacbullet.cli", "demos", "--task", "juggling", "--episodes", "1",
                         "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert r.returncode == 2 and "unknown task 'juggling'" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "vitacbullet.cli", "demos", "--task", "whiteboard_erasing",
+                        "--episodes", "1", "--out", str(tmp_path / "y"), "--action-noise", "-1"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "action_noise must be" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "y").exists()  # refused before anything was written

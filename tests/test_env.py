@@ -95,7 +95,7 @@ def test_action_noise_perturbs_execution_not_labels():
     drift = np.abs(p1 - p0).max()
     assert 1e-3 < drift < 0.1, drift  # the arm was pushed off the plan ...
     assert np.abs(l1 - l0).max() > 1e-4  # ... and the expert's next targets responded to it
-    # with the noise off, the noise stream is never spawned: same trajectory as a plain env
+    # with the noise off the rollout is just as reproducible
     p0b, _ = rollout(0.0)
     np.testing.assert_array_equal(p0, p0b)
     with pytest.raises(VitacError, match="action_noise"):

@@ -83,7 +83,10 @@ def _report(a) -> None:
         if "=" not in item:
             raise VitacError(f"--constant wants NAME=VALUE, got {item!r}")
         k, v = item.split("=", 1)
-        constants[k] = float(v)
+        try:
+            constants[k] = float(v)
+        except ValueError:
+            raise VitacError(f"--constant {item!r}: {v!r} is not a number") from None
     out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps)
     if a.out:
         from vitacbullet.io import write_json_atomic

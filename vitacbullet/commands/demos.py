@@ -33,7 +33,9 @@ def env_kwargs_from(args) -> dict:
     if getattr(args, "lighting", "none") != "none":
         kw["lighting"] = args.lighting
     if getattr(args, "action_noise", 0.0):
-        kw["action_noise"] = float(args.action_noise)
+        from vitacbullet.envs.base import check_action_noise
+
+        kw["action_noise"] = check_action_noise(args.action_noise)  # before anything is written to --out
     return kw
 
 

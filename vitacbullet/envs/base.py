@@ -21,6 +21,13 @@ from vitacbullet.sim.rig import Rig
 RESET_OPTIONS = ("lighting", "variation")
 
 
+def check_action_noise(action_noise) -> float:
+    """The DART noise std (rad) as a float; anything but a finite value >= 0 is a VitacError."""
+    if not np.isfinite(action_noise) or action_noise < 0:
+        raise VitacError(f"action_noise must be a finite std in rad >= 0, got {action_noise!r}")
+    return float(action_noise)
+
+
 class VitacEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
@@ -39,9 +46,7 @@ class VitacEnv(gym.Env):
         self.task = make_task(task)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
-        if not np.isfinite(action_noise) or action_noise < 0:
-            raise VitacError(f"action_noise must be a finite std in rad >= 0, got {action_noise!r}")
-        self.action_noise = float(action_noise)
+        self.action_noise = check_action_noise(action_noise)
         self.max_steps = int(max_steps or self.task.max_steps)
         self.rig = Rig(num_arms=self.task.num_arms, physics_hz=physics_hz, control_hz=control_hz,
                        camera_hw=camera_hw, tactile_hw=tactile_hw, sensor=sensor or self.task.sensor)
