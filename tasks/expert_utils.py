@@ -26,8 +26,9 @@ def _mul(a, b):
 class Mover:
     """Moves a commanded TCP target toward waypoints at a bounded speed and turns it into joint actions."""
 
-    def __init__(self, arm, rng, speed: float = 0.2, noise: float = 0.0):
+    def __init__(self, arm, rng, speed: float = 0.2, noise: float = 0.0, force_gain: float = 0.00012):
         self.arm, self.rng, self.speed, self.noise = arm, rng, speed, noise
+        self.force_gain = force_gain  # m of height per N of force error per control step (integral force control)
         self.target, _ = arm.tcp_pose()
         self.target = np.array(self.target)
         self.yaw = 0.0
@@ -106,9 +107,9 @@ class Mover:
             self._regulate(force(), f_target)
             yield self._action(yaw, self.opening)
 
-    def _regulate(self, f, f_target, gain: float = 0.00012):
-        # integral force control: the board is ~0.7 mm/N, so 0.12 mm/N per step converges in a few steps
-        self.target[2] += float(np.clip(gain * (f - f_target), -0.0008, 0.0008))
+    def _regulate(self, f, f_target):
+        # integral force control: with a surface of c m/N, the error shrinks by force_gain / c per step
+        self.target[2] += float(np.clip(self.force_gain * (f - f_target), -0.0008, 0.0008))
 
     def wipe(self, end, yaw, force, f_target: float, speed: float = 0.04):
         end = np.asarray(end, dtype=np.float64)

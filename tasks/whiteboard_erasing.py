@@ -1,9 +1,17 @@
 """Whiteboard erasing (paper §4.1): grasp an eraser, then wipe two ink regions on a board.
 
-Why touch matters here: the board's height and tilt vary by a few millimetres per episode, far below
-what the 128×128 cameras resolve, and an ink cell is removed only while the eraser passes over it
-with a normal force inside [F_MIN, F_MAX]. Above F_MAX the episode fails ("excessive force"). The
-board is the soft side of the contact (the eraser's felt): ~0.7 mm per newton.
+Why touch matters here: the board's height (±8 mm) and tilt (±2.5°) vary per episode, below what the
+64-px cpu-preset cameras resolve (a pixel of the third view is ~1 cm at the board), and an ink cell is
+removed only while the eraser passes over it with a normal force inside [F_MIN, F_MAX]. Above F_DAMAGE
+the episode fails ("excessive force"). The board is the soft side of the contact (the eraser's felt):
+about 1 mm per newton, so the erasing window is ~5 mm deep and a touch-blind press to the nominal height
+misses it on most boards.
+
+Why these numbers (measured with ``python -m vitacbullet.analysis.expert_tolerance`` and a touch-blind
+variant of the expert; README "whiteboard revision"): an earlier board of ~0.2 mm/N with failure at
+F_MAX passed the force-feedback expert in 0 of 6 episodes at 2 mrad of joint noise, far below a learned
+policy's ~4 mrad error, so erasing success was decided by luck, not by sensing. The present board passes
+the expert at 4 and 6 mrad while a blind expert erases both regions on only a quarter of the boards.
 """
 from __future__ import annotations
 
@@ -14,9 +22,14 @@ from vitacbullet.tasks.expert_utils import Mover, down_quat
 from vitacbullet.tasks.scene_utils import pose_in_frame
 
 F_MIN, F_MAX = 1.0, 6.0  # N, the erasing window
+F_DAMAGE = 10.0  # N: a control step's mean force above this fails the episode ("excessive force")
 BOARD_HALF = (0.12, 0.16, 0.01)
 BOARD_XY = (0.42, 0.03)
-BOARD_K, BOARD_DAMP = 1500.0, 150.0  # contact stiffness N/m and damping of the board ("felt")
+HEIGHT_RANGE, TILT_RANGE_DEG = 0.008, 2.5  # board height (± m) and tilt about x and y (± degrees) per episode
+# contact stiffness N/m and damping N·s/m per contact point of the board ("felt"); a resting eraser has
+# four contact points, so the felt gives ~1 N/mm, and damping that adds < 0.5 N at 1 cm/s
+BOARD_K, BOARD_DAMP = 250.0, 12.5
+FORCE_GAIN = 0.0004  # the expert's integral force-control gain, m per N per control step
 ERASER_HALF = (0.035, 0.0175, 0.0175)
 ERASER_XY = (0.30, -0.20)
 CELL = 0.018  # ink cell size, m
@@ -62,8 +75,8 @@ class WhiteboardErasing(Task):
     # ---- episode ---------------------------------------------------------------------------
     def initialize_episode(self, rng, variation: str) -> None:
         c = self.rig.c
-        self.dz = float(rng.uniform(-0.004, 0.004))
-        self.tilt = rng.uniform(-np.radians(1.5), np.radians(1.5), size=2)
+        self.dz = float(rng.uniform(-HEIGHT_RANGE, HEIGHT_RANGE))
+        self.tilt = rng.uniform(-np.radians(TILT_RANGE_DEG), np.radians(TILT_RANGE_DEG), size=2)
         self.board_pos = np.array([*BOARD_XY, BOARD_HALF[2] + self.dz])
         self.board_quat = np.array(c.getQuaternionFromEuler([self.tilt[0], self.tilt[1], 0.0]))
         c.resetBasePositionAndOrientation(self.board, self.board_pos.tolist(), self.board_quat.tolist())
@@ -103,7 +116,7 @@ class WhiteboardErasing(Task):
         self.force = self.force_sum / max(self.force_n, 1)
         self.force_sum, self.force_n = 0.0, 0
         self.max_force = max(self.max_force, self.force)
-        if self.force > F_MAX and self.failure is None:
+        if self.force > F_DAMAGE and self.failure is None:
             self.failure = "excessive force"
         if F_MIN <= self.force <= F_MAX:
             under = self._cells_under_eraser()
@@ -167,24 +180,47 @@ class WhiteboardErasing(Task):
                 "erased_fraction": np.float32(self.erased.mean())}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng):
-        return _EraserExpert(self, rng)
+    def expert(self, rng, blind: bool = False):
+        """The demonstrator; ``blind=True`` is the touch-blind probe of ``analysis.blind_expert``."""
+        return _EraserExpert(self, rng, blind)
+
+
+NOMINAL_FELT_K = 4 * BOARD_K  # N/m: what the blind expert assumes (four contact points of a flat press)
 
 
 class _EraserExpert:
-    """Grasp, lift, then for each region: press to a target force and wipe two strokes with force feedback."""
+    """Grasp, lift, then for each region: press to a target force and wipe two strokes with force feedback.
 
-    def __init__(self, task: WhiteboardErasing, rng):
-        self.t, self.rng = task, rng
+    ``blind``: the same plan without touch or the board's true pose. It plans on the nominal board
+    (no height offset, no tilt) and regulates a force it imagines from its depth below the nominal
+    surface, as a policy that saw the nominal board in every demonstration but cannot feel would.
+    """
+
+    def __init__(self, task: WhiteboardErasing, rng, blind: bool = False):
+        self.t, self.rng, self.blind = task, rng, blind
         self.f_target = float(rng.uniform(2.6, 4.0))
         self.speed = float(rng.uniform(0.8, 1.2))
-        self.mover = Mover(task.arm, rng, speed=0.22 * self.speed)
+        self.mover = Mover(task.arm, rng, speed=0.22 * self.speed, force_gain=FORCE_GAIN)
         self.plan = self._plan()
 
+    def _board_pose(self):
+        if self.blind:
+            return np.array([*BOARD_XY, BOARD_HALF[2]]), np.array([0.0, 0.0, 0.0, 1.0])
+        return self.t.board_pos, self.t.board_quat
+
+    def _gap(self) -> float:
+        if not self.blind:
+            return self.t.eraser_gap()
+        z = self.t.rig.c.getBasePositionAndOrientation(self.t.eraser)[0][2]
+        return float(z - ERASER_HALF[2] - 2 * BOARD_HALF[2])
+
+    def _force(self) -> float:
+        return NOMINAL_FELT_K * max(0.0, -self._gap()) if self.blind else self.t.force
+
     def _board_point(self, local_xy, height):
-        c = self.t.rig.c
-        rot = np.array(c.getMatrixFromQuaternion(self.t.board_quat.tolist())).reshape(3, 3)
-        return self.t.board_pos + rot @ np.array([local_xy[0], local_xy[1], BOARD_HALF[2] + height])
+        pos, quat = self._board_pose()
+        rot = np.array(self.t.rig.c.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
+        return pos + rot @ np.array([local_xy[0], local_xy[1], BOARD_HALF[2] + height])
 
     def _plan(self):
         """A generator of (tcp target pos, yaw, opening, mode); mode 'pos' or 'force'."""
@@ -204,10 +240,10 @@ class _EraserExpert:
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
                 start = self._board_point((x0, ry + dy), 0.0)
                 yield from self.mover.go(start + np.array([0, 0, 0.05]), 0.0, 0.0)
-                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, lambda: self.t.force, self.f_target,
-                                            gap=self.t.eraser_gap)
+                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, self._force, self.f_target,
+                                            gap=self._gap)
                 end = self._board_point((x1, ry + dy), 0.0)
-                yield from self.mover.wipe(end, 0.0, lambda: self.t.force, self.f_target, speed=0.06 * self.speed)
+                yield from self.mover.wipe(end, 0.0, self._force, self.f_target, speed=0.06 * self.speed)
                 yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0)
         while True:
             yield from self.mover.hold(self.mover.target, 0.0, 0.0, steps=1)

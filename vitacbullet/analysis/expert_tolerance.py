@@ -5,10 +5,12 @@ perturbs the joint targets it executes by the correlated noise of ``--action-noi
 of ``vitacbullet demos``). A task whose expert fails at a noise level far below a learned policy's
 error cannot show which policy senses better: success there is decided by precision. ``--constant``
 overrides a task module's constant for the probe (e.g. ``BOARD_K=500``), to see which parameter
-sets the tolerance; it changes nothing on disk.
+sets the tolerance; it changes nothing on disk. ``--blind`` runs the task's touch-blind expert (the
+whiteboard's: it plans on the nominal board and cannot feel), whose success is what a task grants
+without touch.
 
     python -m vitacbullet.analysis.expert_tolerance --task whiteboard_erasing --noise 0 0.001 0.002
-        [--episodes 6] [--seed 1000] [--constant BOARD_K=500] [--max-steps N] [--out FILE.json]
+        [--episodes 6] [--seed 1000] [--constant BOARD_K=500] [--max-steps N] [--blind] [--out FILE.json]
 
 The JSON goes to ``--out`` (pybullet prints to stdout, so stdout carries a summary line per level).
 """
@@ -20,7 +22,7 @@ import json
 
 
 def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
-                     max_steps: int | None = None) -> dict:
+                     max_steps: int | None = None, blind: bool = False) -> dict:
     from vitacbullet.algorithms.evaluation import failure_counts
     from vitacbullet.envs.base import VitacEnv
     from vitacbullet.errors import VitacError
@@ -38,8 +40,8 @@ def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, con
             setattr(module, name, type(saved[name])(value))
         rows = []
         for noise in noises:
-            env = VitacEnv(task, expert=True, action_noise=float(noise), camera_hw=(32, 32), tactile_hw=(30, 40),
-                           max_steps=max_steps)
+            env = VitacEnv(task, expert="blind" if blind else True, action_noise=float(noise), camera_hw=(32, 32),
+                           tactile_hw=(30, 40), max_steps=max_steps)
             try:
                 outcomes = []
                 for k in range(episodes):  # the same seeds at every noise level: same initial states
@@ -56,7 +58,7 @@ def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, con
     finally:
         for name, value in saved.items():
             setattr(module, name, value)
-    return {"task": task, "seed": seed, "constants": dict(constants or {}), "results": rows}
+    return {"task": task, "seed": seed, "blind": blind, "constants": dict(constants or {}), "results": rows}
 
 
 def main(argv=None) -> int:
@@ -68,6 +70,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--constant", action="append", default=[], metavar="NAME=VALUE",
                    help="override a task module constant for this probe (repeatable)")
+    p.add_argument("--blind", action="store_true",
+                   help="run the task's touch-blind expert instead (plans on the nominal scene, cannot feel)")
     p.add_argument("--out", default=None, help="write the results JSON here")
     a = p.parse_args(argv)
     from vitacbullet.errors import run_script
@@ -87,12 +91,13 @@ def _report(a) -> None:
             constants[k] = float(v)
         except ValueError:
             raise VitacError(f"--constant {item!r}: {v!r} is not a number") from None
-    out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps)
+    out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps, a.blind)
     if a.out:
         from vitacbullet.io import write_json_atomic
         write_json_atomic(a.out, out)
     for r in out["results"]:
-        print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} expert successes, failures {r['failures']}")
+        who = "blind expert" if out["blind"] else "expert"
+        print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} {who} successes, failures {r['failures']}")
     if a.out:
         print(f"wrote {a.out}")
 

@@ -8,6 +8,8 @@ Ground truth goes to ``info`` only: ``info["stage"]``, ``info["success"]``, ``in
 """
 from __future__ import annotations
 
+import inspect
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -33,7 +35,7 @@ class VitacEnv(gym.Env):
 
     def __init__(self, task: str = "whiteboard_erasing", lighting: str = "none", variation: str = "none",
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
-                 max_steps: int | None = None, sensor: str | None = None, expert: bool = False,
+                 max_steps: int | None = None, sensor: str | None = None, expert: bool | str = False,
                  render_mode: str | None = "rgb_array", action_noise: float = 0.0):
         from vitacbullet.tasks import make_task
 
@@ -44,6 +46,10 @@ class VitacEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise VitacError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
         self.task = make_task(task)
+        if expert not in (True, False, "blind"):
+            raise VitacError(f"expert must be True, False or 'blind', got {expert!r}")
+        if expert == "blind" and "blind" not in inspect.signature(self.task.expert).parameters:
+            raise VitacError(f"{task} has no touch-blind expert (only whiteboard_erasing has one); drop 'blind'")
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
         self.action_noise = check_action_noise(action_noise)
@@ -84,7 +90,8 @@ class VitacEnv(gym.Env):
         self.lighting = sample_lighting(lighting, rng_light, cameras=tuple(self.rig.cameras))
         self.rig.reset_sensors(rng_sensor)
         self._t = 0
-        self._expert = self.task.expert(rng_expert) if self.expert_on else None
+        blind = {"blind": True} if self.expert_on == "blind" else {}
+        self._expert = self.task.expert(rng_expert, **blind) if self.expert_on else None
         if self.action_noise > 0:  # its own stream, spawned only when used: noise-free episodes are unchanged
             self._noise_rng, = self.np_random.spawn(1)
             self._noise = np.zeros(len(self.rig.arms) * ARM_DOF)

@@ -105,8 +105,10 @@ class Rig:
     def step(self, action) -> None:
         a = self.check_action(action)
         for i, arm in enumerate(self.arms):
-            arm.apply(a[i * ACTION_PER_ARM:(i + 1) * ACTION_PER_ARM])
-        for _ in range(self.substeps):
+            arm.begin_action(a[i * ACTION_PER_ARM:(i + 1) * ACTION_PER_ARM])
+        for k in range(self.substeps):
+            for arm in self.arms:
+                arm.apply_ramp((k + 1) / self.substeps)
             self.c.stepSimulation()
             for hook in self.physics_hooks:
                 hook()

@@ -48,7 +48,23 @@ class Arm:
             self.c.resetJointState(self.uid, j, float(v))
         for j in self.finger_joints:
             self.c.resetJointState(self.uid, j, opening / 2)
+        self.q_target = np.asarray(q, dtype=np.float64).copy()
         self.apply(np.concatenate([q, [opening]]))
+
+    def begin_action(self, action: np.ndarray) -> None:
+        """Start moving to a new action: the joint targets are ramped over the control step by ``apply_ramp``."""
+        self.q_from, self.q_to = self.q_target.copy(), np.asarray(action[:ARM_DOF], dtype=np.float64)
+        self.opening_target = float(action[ARM_DOF])
+
+    def apply_ramp(self, frac: float) -> None:
+        """Joint targets a fraction ``frac`` of the way from the last action to the new one.
+
+        Why: a real arm's controller interpolates between 20 Hz set-points at its servo rate; stepping
+        the target once per control step instead moves the joints in a burst during the first few
+        physics substeps, and a contact's damping turns that burst into force spikes of several newtons.
+        """
+        self.q_target = self.q_from + frac * (self.q_to - self.q_from)
+        self.apply(np.concatenate([self.q_target, [self.opening_target]]))
 
     def apply(self, action: np.ndarray) -> None:
         """Send one arm's action (already validated and clipped) to the motors."""

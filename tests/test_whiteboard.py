@@ -1,0 +1,78 @@
+"""The whiteboard task's contact rules, the ramped joint targets and the touch-blind expert."""
+import numpy as np
+import pytest
+import torch
+
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError
+
+SMALL = dict(camera_hw=(32, 32), tactile_hw=(30, 40))
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = VitacEnv("whiteboard_erasing", expert=True, **SMALL)
+    yield e
+    e.close()
+
+
+def test_joint_targets_ramp_over_the_control_step(env, monkeypatch):
+    """Each physics substep gets a target a further 1/substeps of the way; the last one is the action."""
+    env.reset(seed=0)
+    arm = env.rig.arms[0]
+    q0 = arm.q_target.copy()
+    sent = []
+    monkeypatch.setattr(arm, "apply", lambda a: sent.append(np.array(a[:6], dtype=np.float64)))
+    action = np.concatenate([q0 + 0.05, [0.02]]).astype(np.float32)
+    env.rig.step(action)
+    n = env.rig.substeps
+    assert len(sent) == n
+    for k, q in enumerate(sent, 1):
+        np.testing.assert_allclose(q, q0 + (action[:6] - q0) * k / n, atol=1e-6)
+    np.testing.assert_allclose(arm.q_target, action[:6], atol=1e-6)  # the next step ramps from here
+
+
+def _control_step_with_force(task, newtons):
+    task.force_sum, task.force_n = newtons * 12, 12
+    task.after_control_step()
+
+
+def test_force_window_and_damage_threshold(env, monkeypatch):
+    import vitacbullet.tasks.whiteboard_erasing as wb
+
+    env.reset(seed=0)
+    task = env.task
+    monkeypatch.setattr(task, "_cells_under_eraser", lambda: np.ones(len(task.cells), dtype=bool))
+    for _ in range(wb.DWELL_STEPS):  # pressing too hard (above the window, below damage): no erasing, no failure
+        _control_step_with_force(task, 0.5 * (wb.F_MAX + wb.F_DAMAGE))
+    assert task.failure is None and not task.erased.any()
+    for _ in range(wb.DWELL_STEPS):  # inside the window: the cells under the eraser go
+        _control_step_with_force(task, 0.5 * (wb.F_MIN + wb.F_MAX))
+    assert task.erased.all() and task.failure is None
+    _control_step_with_force(task, wb.F_DAMAGE + 0.5)
+    assert task.failure == "excessive force"
+
+
+def test_blind_expert_plans_on_the_nominal_board():
+    import vitacbullet.tasks.whiteboard_erasing as wb
+
+    blind = VitacEnv("whiteboard_erasing", expert="blind", **SMALL)
+    try:
+        blind.reset(seed=4)
+        ex, task = blind._expert, blind.task
+        assert abs(task.dz) > 1e-3, "seed 4 should move the board off its nominal height"
+        nominal_top = 2 * wb.BOARD_HALF[2]
+        assert ex._board_point((0.0, 0.0), 0.0)[2] == pytest.approx(nominal_top)
+        assert task.expert(np.random.default_rng(0))._board_point((0.0, 0.0), 0.0)[2] == \
+            pytest.approx(nominal_top + task.dz, abs=2e-4)  # the sighted expert uses the true board
+        # it "feels" only its own depth below the nominal surface, never the board's force
+        task.force = 99.0
+        assert ex._force() == pytest.approx(wb.NOMINAL_FELT_K * max(0.0, -ex._gap()))
+    finally:
+        blind.close()
+    with pytest.raises(VitacError, match="no touch-blind expert"):
+        VitacEnv("tube_collection", expert="blind", **SMALL)
+    with pytest.raises(VitacError, match="True, False or 'blind'"):
+        VitacEnv("whiteboard_erasing", expert="yes", **SMALL)
