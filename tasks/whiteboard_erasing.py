@@ -1,7 +1,7 @@
 """Whiteboard erasing (paper §4.1): grasp an eraser, then wipe two ink regions on a board.
 
 Why touch matters here: the board's height (±8 mm) and tilt (±2.5°) vary per episode, below what the
-64-px cpu-preset cameras resolve (a pixel of the third view is ~1 cm at the board), and an ink cell is
+64-px cpu-preset cameras resolve (a third-view pixel spans about 9 mm at the board), and an ink cell is
 removed only while the eraser passes over it with a normal force inside [F_MIN, F_MAX]. Above F_DAMAGE
 the episode fails ("excessive force"). The board is the soft side of the contact (the eraser's felt):
 about 1 mm per newton, so the erasing window is ~5 mm deep and a touch-blind press to the nominal height

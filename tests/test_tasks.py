@@ -212,6 +212,9 @@ def test_expert_tolerance_probe_restores_constants():
     assert all(r["episodes"] == 1 and r["successes"] + sum(r["failures"].values()) == 1 for r in out["results"])
     assert out["results"][0]["failures"] == {"timeout": 1}  # 8 steps end in a timeout, whatever the noise
     assert wb.BOARD_K == k0  # the override is undone
+    assert out["results"][0]["stages"] == {"grasp_eraser": 0, "first_erase": 0, "second_erase": 0, "whole_task": 0}
+    blind = expert_tolerance("whiteboard_erasing", [0.0], episodes=1, max_steps=8, blind=True)
+    assert blind["blind"] and not out["blind"] and blind["results"][0]["episodes"] == 1
     with pytest.raises(VitacError, match="no constant 'BOARD_Q'"):
         expert_tolerance("whiteboard_erasing", [0.0], episodes=1, constants={"BOARD_Q": 1})
     with pytest.raises(VitacError, match="not a number"):

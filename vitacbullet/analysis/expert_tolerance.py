@@ -50,11 +50,13 @@ def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, con
                         _, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
                         if term or trunc:
                             break
-                    outcomes.append({"success": bool(info["success"]), "failure": info["failure"]})
+                    outcomes.append({"success": bool(info["success"]), "failure": info["failure"],
+                                     "stages": dict(info["stage"])})
             finally:
                 env.close()
+            stages = {s: sum(bool(o["stages"][s]) for o in outcomes) for s in outcomes[0]["stages"]}
             rows.append({"noise_rad": float(noise), "successes": sum(o["success"] for o in outcomes),
-                         "episodes": episodes, "failures": failure_counts(outcomes)})
+                         "episodes": episodes, "stages": stages, "failures": failure_counts(outcomes)})
     finally:
         for name, value in saved.items():
             setattr(module, name, value)
@@ -97,7 +99,8 @@ def _report(a) -> None:
         write_json_atomic(a.out, out)
     for r in out["results"]:
         who = "blind expert" if out["blind"] else "expert"
-        print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} {who} successes, failures {r['failures']}")
+        print(f"noise {r['noise_rad']:g} rad: {r['successes']}/{r['episodes']} {who} successes, stages {r['stages']}, "
+              f"failures {r['failures']}")
     if a.out:
         print(f"wrote {a.out}")
 
