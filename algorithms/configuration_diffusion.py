@@ -11,8 +11,9 @@ updated with ``TRAIN_OVERRIDES`` below); this dataclass is the architecture only
 
 Presets:
 - ``tiny``: seconds; tests only.
-- ``cpu``: U-Net 32/64/128, ResNet-18 width 16 on 72×72 crops of 80×80; 4000 steps of batch 32 in
-  about 30 min on CPU cores, one DDIM-10 chunk in tens of ms on one core.
+- ``cpu``: U-Net 32/64/128 (Policy Consensus: 32/64 per expert, see ``_CONSENSUS_PRESETS``), ResNet-18
+  width 16 on 72×72 crops of 80×80; 4000 steps of batch 32 in about 30 min on CPU cores, one DDIM-10
+  chunk in tens of ms on one core.
 - ``paper``: the reference's sizes (U-Net down_dims 256/512/1024, full-width ResNet-18) for a GPU.
 """
 from __future__ import annotations
@@ -144,6 +145,12 @@ TRAIN_OVERRIDES = {
 }
 ADAM_BETAS = (0.95, 0.999)
 
+# Policy Consensus runs one U-Net per expert at every denoising step. On one core a cpu-preset U-Net
+# call is dispatch-bound (~80 small ops), so two 3-level U-Nets cost twice DP's chunk time; running
+# them as one grouped pass was slower still (grouped conv1d is not faster than two ungrouped ones
+# at this size). Two levels per expert keep a DDIM-10 chunk within the ≤ 50 ms budget (bench).
+_CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64))}
+
 
 @dataclass
 class ConsensusConfig(DiffusionConfig):
@@ -156,6 +163,10 @@ class ConsensusConfig(DiffusionConfig):
     # When set, there is no router and ``experts`` is ignored.
     expert_configs: list = field(default_factory=list)
     fixed_weights: list = field(default_factory=list)
+
+    @classmethod
+    def from_preset(cls, preset: str = "cpu", **overrides) -> "ConsensusConfig":
+        return super().from_preset(preset, **{**_CONSENSUS_PRESETS.get(preset, {}), **overrides})
 
     def validate(self) -> "ConsensusConfig":
         super().validate()

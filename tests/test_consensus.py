@@ -142,3 +142,14 @@ def test_consensus_trains_in_the_loop_and_acts(data, tmp_path):
     assert out["action"].shape == (2, 7) and bool(torch.isfinite(out["action"]).all())
     with pytest.raises(VitacError, match="touch expert needs tactile"):
         PolicyConsensus.from_dataset("policy_consensus", "tiny", dataset_info(td, {}), {"tactile_repr": "none"})
+
+
+def test_consensus_cpu_preset_uses_two_level_experts():
+    """Two experts per denoising step: the cpu preset halves each U-Net's depth, not DP's (latency budget)."""
+    from vitacbullet.algorithms.configuration_diffusion import ConsensusConfig, DiffusionConfig
+
+    dims = dict(action_dim=7, proprio_dim=14)
+    assert ConsensusConfig.from_preset("cpu", **dims).down_dims == (32, 64)
+    assert DiffusionConfig.from_preset("cpu", **dims).down_dims == (32, 64, 128)
+    assert ConsensusConfig.from_preset("cpu", down_dims=(32, 64, 128), **dims).down_dims == (32, 64, 128)
+    assert ConsensusConfig.from_preset("paper", **dims).down_dims == DiffusionConfig.from_preset("paper", **dims).down_dims
