@@ -27,3 +27,47 @@ def write_mp4(path, frames, fps: float = 20.0) -> Path:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def stack_frames(video, steps, out) -> Path:
+    """Stack the frames at ``steps`` of an MP4 written by ``write_mp4`` into one PNG, top to bottom.
+
+    For looking at a failure without scrubbing a video: e.g. an evaluation episode at a few steps.
+        python -m vitacbullet.video VIDEO.mp4 --steps 100 160 470 --out FRAMES.png
+    """
+    import imageio.v2 as imageio
+
+    from vitacbullet.errors import VitacError
+    from vitacbullet.io import write_bytes_atomic
+
+    video = Path(video)
+    if not video.is_file():
+        raise VitacError(f"no video at {video}; evaluation writes them under OUT/videos/ with --video K")
+    with imageio.get_reader(video) as r:
+        frames = [f for f in r]
+    bad = [s for s in steps if not 0 <= s < len(frames)]
+    if bad:
+        raise VitacError(f"steps {bad} are outside {video}'s {len(frames)} frames (0..{len(frames) - 1})")
+    img = np.concatenate([frames[s] for s in steps], 0)
+    import cv2
+
+    _, png = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    write_bytes_atomic(out, png.tobytes())
+    return Path(out)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    from vitacbullet.errors import run_script
+
+    p = argparse.ArgumentParser(description="stack frames of an episode video into one PNG")
+    p.add_argument("video")
+    p.add_argument("--steps", type=int, nargs="+", required=True, help="frame indices (control steps)")
+    p.add_argument("--out", required=True)
+    a = p.parse_args(argv)
+    return run_script(lambda: print(f"wrote {stack_frames(a.video, a.steps, a.out)}"), "video")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
