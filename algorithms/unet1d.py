@@ -43,11 +43,7 @@ class Conv1dBlock(nn.Module):
 
 
 class FiLMResBlock(nn.Module):
-    """Two conv blocks; the first one's output is modulated by scale·h + bias predicted from ``cond``.
-
-    ``forward`` takes this block's FiLM output, ``self.film(mish(cond))``, precomputed: the U-Net
-    evaluates every block's FiLM layer in one matrix product (see ``ConditionalUnet1D._films``).
-    """
+    """Two conv blocks; the first one's output is modulated by scale·h + bias predicted from ``cond``."""
 
     def __init__(self, cin: int, cout: int, cond_dim: int, kernel: int, groups: int):
         super().__init__()
@@ -56,9 +52,9 @@ class FiLMResBlock(nn.Module):
         self.film = nn.Linear(cond_dim, 2 * cout)
         self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
-    def forward(self, x, film):
+    def forward(self, x, cond):
         h = self.block1(x)
-        scale, bias = film.unsqueeze(-1).chunk(2, dim=1)
+        scale, bias = self.film(F.mish(cond)).unsqueeze(-1).chunk(2, dim=1)
         h = self.block2(scale * h + bias)
         return h + self.skip(x)
 
@@ -102,35 +98,19 @@ class ConditionalUnet1D(nn.Module):
             raise VitacError(f"horizon {horizon} is not divisible by 2^{self.n_down} (one halving per U-Net level "
                              f"but the last); choose a multiple of {2 ** self.n_down} or fewer down_dims")
 
-    def res_blocks(self) -> list:
-        """The FiLM residual blocks in the order ``forward`` runs them."""
-        return ([b for level in self.down for b in level[:2]] + list(self.mid)
-                + [b for level in self.up for b in level[:2]])
-
-    def _films(self, cond: torch.Tensor):
-        # All blocks condition on the same vector, so their FiLM layers are one product with the
-        # weights stacked: the same numbers as block-by-block, in 3 ops instead of 3 per block. At the
-        # cpu preset a U-Net call is dispatch-bound, so this is a quarter of its ops.
-        blocks = self.res_blocks()
-        w = torch.cat([b.film.weight for b in blocks])
-        bias = torch.cat([b.film.bias for b in blocks])
-        return iter(F.linear(F.mish(cond), w, bias).split([b.film.out_features for b in blocks], dim=1))
-
     def forward(self, x: torch.Tensor, t: torch.Tensor, global_cond: torch.Tensor) -> torch.Tensor:
         """x: (B, T, A) noisy actions, t: (B,) steps, global_cond: (B, C) -> (B, T, A)."""
         self.check_horizon(x.shape[1])
-        films = self._films(torch.cat([self.step_embed(t), global_cond], -1))
+        cond = torch.cat([self.step_embed(t), global_cond], -1)
         h = x.transpose(1, 2)
         skips = []
         for r1, r2, down in self.down:
-            h = r1(h, next(films))
-            h = r2(h, next(films))
+            h = r2(r1(h, cond), cond)
             skips.append(h)
             h = down(h)
         for r in self.mid:
-            h = r(h, next(films))
+            h = r(h, cond)
         for r1, r2, up in self.up:
             h = torch.cat([h, skips.pop()], 1)
-            h = r1(h, next(films))
-            h = up(r2(h, next(films)))
+            h = up(r2(r1(h, cond), cond))
         return self.final(h).transpose(1, 2)

@@ -347,27 +347,3 @@ def test_image_encoder_features_all_carry_gradient():
         g, = torch.autograd.grad(feats[:, j].sum(), conv, retain_graph=True)
         assert g.abs().sum() > 0, f"feature {j} has no gradient"
 
-
-def test_unet_film_in_one_product_equals_block_by_block():
-    """The U-Net evaluates all FiLM layers at once; each block must still get its own layer's output."""
-    import torch.nn.functional as F
-    from vitacbullet.algorithms.unet1d import ConditionalUnet1D
-
-    torch.manual_seed(0)
-    u = ConditionalUnet1D(7, 50, (32, 64, 128), 32, 5, 8)
-    x, t, g = torch.randn(3, 16, 7), torch.tensor([1, 50, 99]), torch.randn(3, 50)
-    cond = torch.cat([u.step_embed(t), g], -1)
-
-    def run(block, h):
-        return block(h, block.film(F.mish(cond)))
-
-    h, skips = x.transpose(1, 2), []
-    for r1, r2, down in u.down:
-        h = run(r2, run(r1, h))
-        skips.append(h)
-        h = down(h)
-    for r in u.mid:
-        h = run(r, h)
-    for r1, r2, up in u.up:
-        h = up(run(r2, run(r1, torch.cat([h, skips.pop()], 1))))
-    torch.testing.assert_close(u(x, t, g), u.final(h).transpose(1, 2), rtol=1e-5, atol=1e-6)
