@@ -30,6 +30,17 @@ def write_bytes_atomic(path, data: bytes) -> None:
         raise
 
 
+def write_png_atomic(path, rgb) -> None:
+    """Write an RGB uint8 image (H, W, 3) as a PNG, atomically."""
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb)[..., ::-1]))
+    if not ok:
+        raise ValueError(f"could not encode a PNG for {path}")
+    write_bytes_atomic(path, buf.tobytes())
+
+
 def write_json_atomic(path, obj) -> None:
     write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
 

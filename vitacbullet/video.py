@@ -38,21 +38,20 @@ def stack_frames(video, steps, out) -> Path:
     import imageio.v2 as imageio
 
     from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_bytes_atomic
+    from vitacbullet.io import write_png_atomic
 
     video = Path(video)
     if not video.is_file():
         raise VitacError(f"no video at {video}; evaluation writes them under OUT/videos/ with --video K")
+    wanted, n = {}, 0
     with imageio.get_reader(video) as r:
-        frames = [f for f in r]
-    bad = [s for s in steps if not 0 <= s < len(frames)]
+        for n, f in enumerate(r, 1):  # keep only the requested frames: a whole episode is hundreds of MB
+            if n - 1 in steps:
+                wanted[n - 1] = f
+    bad = [s for s in steps if s not in wanted]
     if bad:
-        raise VitacError(f"steps {bad} are outside {video}'s {len(frames)} frames (0..{len(frames) - 1})")
-    img = np.concatenate([frames[s] for s in steps], 0)
-    import cv2
-
-    _, png = cv2.imencode(".png", np.ascontiguousarray(img[..., ::-1]), [cv2.IMWRITE_PNG_COMPRESSION, 9])
-    write_bytes_atomic(out, png.tobytes())
+        raise VitacError(f"steps {bad} are outside {video}'s {n} frames (0..{n - 1})")
+    write_png_atomic(out, np.concatenate([wanted[s] for s in steps], 0))
     return Path(out)
 
 

@@ -56,7 +56,7 @@ def run(args) -> int:
     import cv2
 
     from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_bytes_atomic
+    from vitacbullet.io import write_png_atomic
     from vitacbullet.tactile.probe import SHAPES
 
     if args.shape not in SHAPES:
@@ -78,8 +78,7 @@ def run(args) -> int:
         cv2.putText(third, f"{args.scene}: third view", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1,
                     cv2.LINE_AA)
         img = np.concatenate([third, img], 1)
-    ok, buf = cv2.imencode(".png", img[..., ::-1])
-    write_bytes_atomic(args.out, buf.tobytes())
+    write_png_atomic(args.out, img)
     f = frames["dense"]
     print(f"wrote {args.out} ({img.shape[1]}x{img.shape[0]}): {args.shape} at {f['normal_force']:.2f} N, "
           f"max indentation {f['indentation'].max() * 1e3:.2f} mm")

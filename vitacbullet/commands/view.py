@@ -24,7 +24,7 @@ def run(args) -> int:
     from vitacbullet.envs.expert import ExpertPolicy
     from vitacbullet.episode_frames import compose_frame
     from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_bytes_atomic
+    from vitacbullet.io import write_png_atomic
     from vitacbullet.tasks import failure_names
     from vitacbullet.video import write_mp4
 
@@ -50,10 +50,7 @@ def run(args) -> int:
         env.close()
     write_mp4(args.out, frames)
     if args.png:
-        import cv2
-
-        ok, buf = cv2.imencode(".png", frames[len(frames) // 2][..., ::-1])
-        write_bytes_atomic(args.png, buf.tobytes())
+        write_png_atomic(args.png, frames[len(frames) // 2])
     stages = {k: bool(v) for k, v in td["stage"].items()}
     print(f"{args.task} seed {args.seed}: {len(frames) - 1} steps, {reason}, stages {stages}")
     print(f"wrote {args.out}" + (f" and {args.png}" if args.png else ""))
