@@ -148,7 +148,8 @@ ADAM_BETAS = (0.95, 0.999)
 # Policy Consensus runs one U-Net per expert at every denoising step. On one core a cpu-preset U-Net
 # call is dispatch-bound (~80 small ops), so two 3-level U-Nets cost twice DP's chunk time; running
 # them as one grouped pass was slower still (grouped conv1d is not faster than two ungrouped ones
-# at this size). Two levels per expert keep a DDIM-10 chunk within the ≤ 50 ms budget (bench).
+# at this size). Two levels per expert bring a DDIM-10 chunk from ~91 ms to ~52–63 ms on one core
+# (bench, README): still above the 50 ms goal.
 _CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64))}
 
 

@@ -11,7 +11,7 @@ Why these numbers (measured with ``python -m vitacbullet.analysis.expert_toleran
 variant of the expert; README "whiteboard revision"): an earlier board of ~0.2 mm/N with failure at
 F_MAX passed the force-feedback expert in 0 of 6 episodes at 2 mrad of joint noise, far below a learned
 policy's ~4 mrad error, so erasing success was decided by luck, not by sensing. The present board passes
-the expert at 4 and 6 mrad while a blind expert erases both regions on only a quarter of the boards.
+the expert in 15 of 15 episodes at 2, 4 and 6 mrad, while a touch-blind expert completes 1 of 15.
 """
 from __future__ import annotations
 
@@ -181,11 +181,12 @@ class WhiteboardErasing(Task):
 
     # ---- scripted expert ---------------------------------------------------------------------
     def expert(self, rng, blind: bool = False):
-        """The demonstrator; ``blind=True`` is the touch-blind probe of ``analysis.blind_expert``."""
+        """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``)."""
         return _EraserExpert(self, rng, blind)
 
 
-NOMINAL_FELT_K = 4 * BOARD_K  # N/m: what the blind expert assumes (four contact points of a flat press)
+FELT_CONTACT_POINTS = 4  # a flat press of the eraser's box on the board; the blind expert assumes the
+# nominal felt stiffness FELT_CONTACT_POINTS * BOARD_K, read when used so a --constant override applies
 
 
 class _EraserExpert:
@@ -215,7 +216,7 @@ class _EraserExpert:
         return float(z - ERASER_HALF[2] - 2 * BOARD_HALF[2])
 
     def _force(self) -> float:
-        return NOMINAL_FELT_K * max(0.0, -self._gap()) if self.blind else self.t.force
+        return FELT_CONTACT_POINTS * BOARD_K * max(0.0, -self._gap()) if self.blind else self.t.force
 
     def _board_point(self, local_xy, height):
         pos, quat = self._board_pose()

@@ -69,7 +69,7 @@ def test_blind_expert_plans_on_the_nominal_board():
             pytest.approx(nominal_top + task.dz, abs=2e-4)  # the sighted expert uses the true board
         # it "feels" only its own depth below the nominal surface, never the board's force
         task.force = 99.0
-        assert ex._force() == pytest.approx(wb.NOMINAL_FELT_K * max(0.0, -ex._gap()))
+        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, -ex._gap()))
     finally:
         blind.close()
     with pytest.raises(VitacError, match="no touch-blind expert"):
