@@ -346,4 +346,3 @@ def test_image_encoder_features_all_carry_gradient():
     for j in range(feats.shape[1]):
         g, = torch.autograd.grad(feats[:, j].sum(), conv, retain_graph=True)
         assert g.abs().sum() > 0, f"feature {j} has no gradient"
-

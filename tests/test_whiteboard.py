@@ -55,7 +55,7 @@ def test_force_window_and_damage_threshold(env, monkeypatch):
     assert task.failure == "excessive force"
 
 
-def test_blind_expert_plans_on_the_nominal_board():
+def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
     import vitacbullet.tasks.whiteboard_erasing as wb
 
     blind = VitacEnv("whiteboard_erasing", expert="blind", **SMALL)
@@ -69,6 +69,8 @@ def test_blind_expert_plans_on_the_nominal_board():
             pytest.approx(nominal_top + task.dz, abs=2e-4)  # the sighted expert uses the true board
         # it "feels" only its own depth below the nominal surface, never the board's force
         task.force = 99.0
+        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, -ex._gap()))
+        monkeypatch.setattr(wb, "BOARD_K", 2 * wb.BOARD_K)  # as expert_tolerance --constant does
         assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, -ex._gap()))
     finally:
         blind.close()
