@@ -78,3 +78,18 @@ def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
         VitacEnv("tube_collection", expert="blind", **SMALL)
     with pytest.raises(VitacError, match="True, False or 'blind'"):
         VitacEnv("whiteboard_erasing", expert="yes", **SMALL)
+
+
+def test_contact_summary_counts_touching_and_overshoot(tmp_path):
+    import json
+
+    from vitacbullet.analysis.contact_summary import contact_summary, main
+
+    eps = [{"episode": k, "final": {"max_board_force": f, "erased_fraction": e}}
+           for k, (f, e) in enumerate([(0.0, 0.0), (0.59, 0.0), (3.0, 0.5), (7.5, 1.0)])]
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"task": "whiteboard_erasing", "policy": "x", "seeds": [1, 2, 3, 4], "per_episode": eps}))
+    row, = contact_summary([path])
+    assert (row["never_touched"], row["touched"], row["touched_above_window"]) == (2, 2, 1)
+    assert row["mean_erased_fraction"] == 0.375
+    assert main([str(tmp_path / "missing.json")]) == 2
