@@ -19,3 +19,6 @@ def test_stack_frames_picks_the_requested_steps(tmp_path):
         stack_frames(video, [4], tmp_path / "g.png")
     assert not (tmp_path / "g.png").exists()
     assert main([str(tmp_path / "missing.mp4"), "--steps", "0", "--out", str(tmp_path / "h.png")]) == 2
+    (tmp_path / "bad.mp4").write_bytes(b"not a video")
+    with pytest.raises(VitacError, match="cannot read"):
+        stack_frames(tmp_path / "bad.mp4", [0], tmp_path / "i.png")

@@ -93,3 +93,5 @@ def test_contact_summary_counts_touching_and_overshoot(tmp_path):
     assert (row["never_touched"], row["touched"], row["touched_above_window"]) == (2, 2, 1)
     assert row["mean_erased_fraction"] == 0.375
     assert main([str(tmp_path / "missing.json")]) == 2
+    (tmp_path / "other.json").write_text("{}")
+    assert main([str(tmp_path / "other.json")]) == 2

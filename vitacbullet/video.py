@@ -44,10 +44,13 @@ def stack_frames(video, steps, out) -> Path:
     if not video.is_file():
         raise VitacError(f"no video at {video}; evaluation writes them under OUT/videos/ with --video K")
     wanted, n = {}, 0
-    with imageio.get_reader(video) as r:
-        for n, f in enumerate(r, 1):  # keep only the requested frames: a whole episode is hundreds of MB
-            if n - 1 in steps:
-                wanted[n - 1] = f
+    try:
+        with imageio.get_reader(video) as r:
+            for n, f in enumerate(r, 1):  # keep only the requested frames: a whole episode is hundreds of MB
+                if n - 1 in steps:
+                    wanted[n - 1] = f
+    except (OSError, RuntimeError, ValueError) as e:
+        raise VitacError(f"cannot read {video} as a video ({type(e).__name__}); is it a complete MP4?") from None
     bad = [s for s in steps if s not in wanted]
     if bad:
         raise VitacError(f"steps {bad} are outside {video}'s {n} frames (0..{n - 1})")

@@ -21,6 +21,10 @@ def contact_summary(paths, board_heights: bool = False) -> list:
     try:
         for path in paths:
             r = read_json(path, "evaluation results")
+            if not isinstance(r, dict) or not all(k in r for k in ("task", "seeds", "per_episode")):
+                from vitacbullet.errors import VitacError
+                raise VitacError(f"{path} is not an evaluation results.json (no task/seeds/per_episode); "
+                                 "pass the results.json that vitacbullet eval writes")
             eps = r["per_episode"]
             never = [e for e in eps if e["final"]["max_board_force"] < TOUCH_N]
             touched = [e for e in eps if e["final"]["max_board_force"] >= TOUCH_N]
