@@ -81,8 +81,8 @@ class Mover:
             yield self._action(yaw, opening)
 
     def press(self, start, yaw, force, f_target: float, descend: float = 0.03, max_steps: int = 160,
-              gap=None, slow: float = 0.008, slow_below: float = 0.005):
-        """Descend from ``start`` until the measured force reaches the target, then settle on it.
+              gap=None, slow: float = 0.008, slow_below: float = 0.005, dwell: int = 6):
+        """Descend from ``start`` until the measured force reaches the target, then settle on it for ``dwell`` steps.
 
         ``gap`` (optional, privileged): the held object's clearance above the surface (m). Below
         ``slow_below`` the descent slows to ``slow`` m/s, so contact is made gently: at 3 cm/s the
@@ -103,7 +103,7 @@ class Mover:
                 v = descend
             self.target[2] -= v * DT
             yield self._action(yaw, self.opening)
-        for _ in range(6):
+        for _ in range(dwell):
             self._regulate(force(), f_target)
             yield self._action(yaw, self.opening)
 

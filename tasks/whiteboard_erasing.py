@@ -233,19 +233,22 @@ class _EraserExpert:
         yield from self.mover.go(above, yaw, 0.065)
         yield from self.mover.go(np.array([epos[0], epos[1], grasp_z]), yaw, 0.065)
         yield from self.mover.hold(np.array([epos[0], epos[1], grasp_z]), yaw, 0.0, steps=12)
+        # After the grasp the motion never pauses (no settling at waypoints, no dwell after the press):
+        # a pause is a state whose next action the observation cannot tell (how long it has lasted),
+        # and an imitator that averages "hold" with "go on" holds for ever at the pause.
         lift = self._board_point((0, -0.12), 0.09)
-        yield from self.mover.go(np.array([epos[0], epos[1], lift[2]]), yaw, 0.0)
+        yield from self.mover.go(np.array([epos[0], epos[1], lift[2]]), yaw, 0.0, settle_max=0)
         for (rx, ry) in REGIONS:
             for k, dy in enumerate((-0.011, 0.011)):
                 dy += self.rng.normal(0, 0.002)
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
                 start = self._board_point((x0, ry + dy), 0.0)
-                yield from self.mover.go(start + np.array([0, 0, 0.05]), 0.0, 0.0)
-                yield from self.mover.press(start + np.array([0, 0, 0.04]), 0.0, self._force, self.f_target,
-                                            gap=self._gap)
+                above = start + np.array([0, 0, 0.04])
+                yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
+                yield from self.mover.press(above, 0.0, self._force, self.f_target, gap=self._gap, dwell=0)
                 end = self._board_point((x1, ry + dy), 0.0)
                 yield from self.mover.wipe(end, 0.0, self._force, self.f_target, speed=0.06 * self.speed)
-                yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0)
+                yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
         while True:
             yield from self.mover.hold(self.mover.target, 0.0, 0.0, steps=1)
 
