@@ -95,3 +95,25 @@ def test_contact_summary_counts_touching_and_overshoot(tmp_path):
     assert main([str(tmp_path / "missing.json")]) == 2
     (tmp_path / "other.json").write_text("{}")
     assert main([str(tmp_path / "other.json")]) == 2
+
+
+def test_expert_never_pauses_after_the_grasp(env):
+    """From lift-off to success the expert's commanded TCP target moves every control step.
+
+    A pause (settling at a waypoint, dwelling after the press) is a state whose next action the
+    observation cannot tell, which is where imitators stalled above the board (README, whiteboard).
+    """
+    obs, info = env.reset(seed=3)
+    z0 = env.task.rig.c.getBasePositionAndOrientation(env.task.eraser)[0][2]
+    lifted, prev, still = False, None, []
+    for t in range(env.max_steps):
+        obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+        target = env._expert.mover.target.copy()
+        lifted = lifted or env.task.rig.c.getBasePositionAndOrientation(env.task.eraser)[0][2] > z0 + 0.02
+        if lifted and prev is not None and np.linalg.norm(target - prev) < 1e-6:
+            still.append(t)
+        prev = target
+        if term or trunc:
+            break
+    assert info["success"], f"the expert failed seed 3 ({info.get('failure')})"
+    assert still == [], f"the commanded target stood still at steps {still[:10]}"
