@@ -11,7 +11,7 @@ updated with ``TRAIN_OVERRIDES`` below); this dataclass is the architecture only
 
 Presets:
 - ``tiny``: seconds; tests only.
-- ``cpu``: U-Net 32/64/128 (Policy Consensus: 32/64 per expert, see ``_CONSENSUS_PRESETS``), ResNet-18
+- ``cpu``: U-Net 32/64/128 (Policy Consensus: 32/64 per expert and one encoder for both pads, see ``_CONSENSUS_PRESETS``), ResNet-18
   width 16 on 72×72 crops of 80×80; 4000 steps of batch 32 in about 30 min on CPU cores, one DDIM-10
   chunk in tens of ms on one core.
 - ``paper``: the reference's sizes (U-Net down_dims 256/512/1024, full-width ResNet-18) for a GPU.
@@ -39,6 +39,8 @@ class DiffusionConfig:
     crop_size: int = 72  # random crop at training, center crop at inference (0 = no crop)
     tactile_size: tuple = (64, 80)  # (h, w) tactile maps are resized to (no crop: position matters)
     encoder_width: int = 16  # ResNet-18 stage-1 width (64 = the standard network)
+    # One encoder for both tactile pads (they are the same sensor, mirrored) instead of one per pad.
+    share_pad_encoder: bool = False
     num_keypoints: int = 16  # spatial-softmax keypoints per image
     feature_dim: int = 64  # per-image feature after the keypoint projection
     # --- horizons -----------------------------------------------------------------------
@@ -149,8 +151,9 @@ ADAM_BETAS = (0.95, 0.999)
 # call is dispatch-bound (~80 small ops), so two 3-level U-Nets cost twice DP's chunk time; running
 # them as one grouped pass was slower still (grouped conv1d is not faster than two ungrouped ones
 # at this size). Two levels per expert bring a DDIM-10 chunk from ~91 ms to ~52–63 ms on one core
-# (bench, README): still above the 50 ms goal.
-_CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64))}
+# (bench, README). The touch expert's two pads share one encoder and go through it as one batch
+# (a ResNet call at batch 4 costs about what it costs at 2): about 5 % off a chunk in one interleaved A/B run.
+_CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64), share_pad_encoder=True)}
 
 
 @dataclass

@@ -94,21 +94,37 @@ class DiffusionNet(nn.Module):
             if key == "proprio":
                 per_step += cfg.proprio_dim
                 continue
-            ch = 3 if key[0] == "pixels" else TACTILE_CHANNELS[cfg.tactile_repr]
-            self.encoders[key_name(key)] = ImageEncoder(ch, cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim)
+            name = self.encoder_name(key)
+            if name not in self.encoders:
+                ch = 3 if key[0] == "pixels" else TACTILE_CHANNELS[cfg.tactile_repr]
+                self.encoders[name] = ImageEncoder(ch, cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim)
             per_step += cfg.feature_dim
         self.cond_dim = per_step * cfg.n_obs_steps
         self.unet = ConditionalUnet1D(cfg.action_dim, self.cond_dim, cfg.down_dims, cfg.step_embed_dim,
                                       cfg.kernel_size, cfg.n_groups)
 
+    def encoder_name(self, key) -> str:
+        if self.cfg.share_pad_encoder and key != "proprio" and key[0] != "pixels":
+            return "tactile_pads"
+        return key_name(key)
+
     def encode(self, obs: dict) -> torch.Tensor:
-        """obs: key -> (B, n_obs, ...) preprocessed tensors; returns (B, cond_dim)."""
-        feats = []
+        """obs: key -> (B, n_obs, ...) preprocessed tensors; returns (B, cond_dim).
+
+        Keys that share an encoder go through it as one batch: on one core a ResNet call at these
+        sizes costs about the same for a batch of 4 as of 2.
+        """
+        groups: dict[str, list] = {}
         for key in self.keys:
-            x = obs[key]
-            b, n = x.shape[:2]
-            feats.append(x if key == "proprio" else self.encoders[key_name(key)](x.flatten(0, 1)).view(b, n, -1))
-        return torch.cat(feats, -1).flatten(1)
+            if key != "proprio":
+                groups.setdefault(self.encoder_name(key), []).append(key)
+        feats = {"proprio": obs["proprio"]} if "proprio" in self.keys else {}
+        for name, keys in groups.items():
+            b, n = obs[keys[0]].shape[:2]
+            x = torch.cat([obs[k].flatten(0, 1) for k in keys])
+            for k, f in zip(keys, self.encoders[name](x).view(len(keys), b, n, -1)):
+                feats[k] = f
+        return torch.cat([feats[k] for k in self.keys], -1).flatten(1)
 
     def denoise(self, x_t, t, cond):
         return self.unet(x_t, t, cond)

@@ -150,6 +150,29 @@ def test_consensus_cpu_preset_uses_two_level_experts():
 
     dims = dict(action_dim=7, proprio_dim=14)
     assert ConsensusConfig.from_preset("cpu", **dims).down_dims == (32, 64)
+    assert ConsensusConfig.from_preset("cpu", **dims).share_pad_encoder
+    assert not DiffusionConfig.from_preset("cpu", **dims).share_pad_encoder
     assert DiffusionConfig.from_preset("cpu", **dims).down_dims == (32, 64, 128)
     assert ConsensusConfig.from_preset("cpu", down_dims=(32, 64, 128), **dims).down_dims == (32, 64, 128)
     assert ConsensusConfig.from_preset("paper", **dims).down_dims == DiffusionConfig.from_preset("paper", **dims).down_dims
+
+
+def test_shared_pad_encoder_runs_both_pads_as_one_batch(data):
+    """One encoder for both pads gives each pad exactly the features that encoder gives it alone."""
+    _, td, info = data
+    pc = build(PolicyConsensus, info, td, {"share_pad_encoder": True})
+    touch = pc.model.experts[1]
+    assert list(touch.encoders) == ["tactile_pads"]
+    separate = build(PolicyConsensus, info, td)
+    assert sorted(separate.model.experts[1].encoders) == ["tactile_left", "tactile_right"]
+    bt = a_batch(pc, td)
+    obs = pc._encoder_inputs(pc.batch_history(bt), "batch", train=False)
+    touch.eval()
+    with torch.no_grad():
+        cond = touch.encode(obs)
+        enc = touch.encoders["tactile_pads"]
+        per_pad = [enc(obs[k].flatten(0, 1)).view(obs[k].shape[0], obs[k].shape[1], -1)
+                   for k in (("tactile", "left"), ("tactile", "right"))]
+    expected = torch.cat([*per_pad, obs["proprio"]], -1).flatten(1)
+    assert torch.allclose(cond, expected, atol=1e-5)
+
