@@ -81,8 +81,11 @@ class Mover:
             yield self._action(yaw, opening)
 
     def press(self, start, yaw, force, f_target: float, descend: float = 0.03, max_steps: int = 160,
-              gap=None, slow: float = 0.008, slow_below: float = 0.005, dwell: int = 6):
-        """Descend from ``start`` until the measured force reaches the target, then settle on it for ``dwell`` steps.
+              gap=None, slow: float = 0.008, slow_below: float = 0.005):
+        """Descend from ``start`` until the measured force reaches 90 % of the target, then return at once.
+
+        No dwell at the target: the caller's next phase (the wipe) regulates the force while moving, and
+        a dwell would be a pause the observation cannot time (whiteboard expert's docstring).
 
         ``gap`` (optional, privileged): the held object's clearance above the surface (m). Below
         ``slow_below`` the descent slows to ``slow`` m/s, so contact is made gently: at 3 cm/s the
@@ -102,9 +105,6 @@ class Mover:
             else:
                 v = descend
             self.target[2] -= v * DT
-            yield self._action(yaw, self.opening)
-        for _ in range(dwell):
-            self._regulate(force(), f_target)
             yield self._action(yaw, self.opening)
 
     def _regulate(self, f, f_target):

@@ -245,7 +245,7 @@ class _EraserExpert:
                 start = self._board_point((x0, ry + dy), 0.0)
                 above = start + np.array([0, 0, 0.04])
                 yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
-                yield from self.mover.press(above, 0.0, self._force, self.f_target, gap=self._gap, dwell=0)
+                yield from self.mover.press(above, 0.0, self._force, self.f_target, gap=self._gap)
                 end = self._board_point((x1, ry + dy), 0.0)
                 yield from self.mover.wipe(end, 0.0, self._force, self.f_target, speed=0.06 * self.speed)
                 yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
