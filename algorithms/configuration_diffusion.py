@@ -150,9 +150,10 @@ ADAM_BETAS = (0.95, 0.999)
 # Policy Consensus runs one U-Net per expert at every denoising step. On one core a cpu-preset U-Net
 # call is dispatch-bound (~80 small ops), so two 3-level U-Nets cost twice DP's chunk time; running
 # them as one grouped pass was slower still (grouped conv1d is not faster than two ungrouped ones
-# at this size). Two levels per expert bring a DDIM-10 chunk from ~91 ms to ~52–63 ms on one core
-# (bench, README). The touch expert's two pads share one encoder and go through it as one batch
-# (a ResNet call at batch 4 costs about what it costs at 2): about 5 % off a chunk in one interleaved A/B run.
+# at this size). Two levels per expert brought a DDIM-10 chunk from ~91 ms to ~52–63 ms on one core
+# (bench, session 4). The touch expert's two pads share one encoder and go through it as one batch
+# (a ResNet call at batch 4 costs about what it costs at 2): about 5 % off a chunk in one interleaved
+# A/B run; 46.8–50.9 ms in three bench runs of session 5 (README), at the 50 ms goal, not under it.
 _CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64), share_pad_encoder=True)}
 
 

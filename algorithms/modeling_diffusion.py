@@ -89,6 +89,7 @@ class DiffusionNet(nn.Module):
         self.cfg = cfg
         self.keys = input_keys(cfg)
         self.encoders = nn.ModuleDict()
+        self.groups: dict[str, list] = {}  # encoder name -> the keys it encodes, as one batch
         per_step = 0
         for key in self.keys:
             if key == "proprio":
@@ -98,13 +99,15 @@ class DiffusionNet(nn.Module):
             if name not in self.encoders:
                 ch = 3 if key[0] == "pixels" else TACTILE_CHANNELS[cfg.tactile_repr]
                 self.encoders[name] = ImageEncoder(ch, cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim)
+            self.groups.setdefault(name, []).append(key)
             per_step += cfg.feature_dim
         self.cond_dim = per_step * cfg.n_obs_steps
         self.unet = ConditionalUnet1D(cfg.action_dim, self.cond_dim, cfg.down_dims, cfg.step_embed_dim,
                                       cfg.kernel_size, cfg.n_groups)
 
     def encoder_name(self, key) -> str:
-        if self.cfg.share_pad_encoder and key != "proprio" and key[0] != "pixels":
+        """The encoder of an image key: its own, or with ``share_pad_encoder`` one for all tactile pads."""
+        if self.cfg.share_pad_encoder and key[0] != "pixels":
             return "tactile_pads"
         return key_name(key)
 
@@ -114,12 +117,8 @@ class DiffusionNet(nn.Module):
         Keys that share an encoder go through it as one batch: on one core a ResNet call at these
         sizes costs about the same for a batch of 4 as of 2.
         """
-        groups: dict[str, list] = {}
-        for key in self.keys:
-            if key != "proprio":
-                groups.setdefault(self.encoder_name(key), []).append(key)
         feats = {"proprio": obs["proprio"]} if "proprio" in self.keys else {}
-        for name, keys in groups.items():
+        for name, keys in self.groups.items():
             b, n = obs[keys[0]].shape[:2]
             x = torch.cat([obs[k].flatten(0, 1) for k in keys])
             for k, f in zip(keys, self.encoders[name](x).view(len(keys), b, n, -1)):

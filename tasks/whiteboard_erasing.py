@@ -11,7 +11,8 @@ Why these numbers (measured with ``python -m vitacbullet.analysis.expert_toleran
 variant of the expert; README "whiteboard revision"): an earlier board of ~0.2 mm/N with failure at
 F_MAX passed the force-feedback expert in 0 of 6 episodes at 2 mrad of joint noise, far below a learned
 policy's ~4 mrad error, so erasing success was decided by luck, not by sensing. The present board passes
-the expert in 15 of 15 episodes at 2, 4 and 6 mrad, while a touch-blind expert completes 1 of 15.
+the expert in 15 of 15 episodes at 2, 4 and 6 mrad, while a touch-blind expert completes 0 of 15
+(1 of 15 with session 4's pausing expert).
 """
 from __future__ import annotations
 
