@@ -31,6 +31,12 @@ DECODER_SEMANTICS = ("all_layers", "first_layer_only")
 # over the whole workspace (std up to 0.29 rad on the whiteboard demos), so a small normalized error is
 # millimetres at the tool; the next step's offset from the current joints has std 0.010–0.013 rad.
 ACTION_FRAMES = ("absolute", "relative")
+# tactile_ref: "first" feeds raw tactile images as differences from the episode's first frame (the gel
+# before contact), as GelSight-style pipelines do. Why: each episode draws a new random marker pattern
+# (sensor randomization), so a raw image is mostly that episode's texture; a from-scratch ResNet learns
+# to ignore it and its output goes constant (README, "touch probes"). The difference keeps what contact
+# changed: marker motion and shading. "none" is the paper's raw image.
+TACTILE_REFS = ("none", "first")
 
 
 @dataclass
@@ -57,6 +63,7 @@ class ACTConfig:
     backbone_norm: str = "group"  # from scratch, no pretrained BN statistics; GroupNorm has no train/eval gap
     decoder_semantics: str = "all_layers"
     action_frame: str = "absolute"
+    tactile_ref: str = "none"
     executor: str = "ensemble"  # "ensemble" (temporal ensembling, query every step) | "queue"
     n_action_steps: int = 0  # queue executor: actions run per chunk (0 = the whole chunk)
     ensemble_coeff: float = 0.01
@@ -134,6 +141,7 @@ def make_act_config(name: str, preset: str, info: dict, options: dict) -> tuple[
     check_choice("decoder_semantics", cfg.decoder_semantics, DECODER_SEMANTICS)
     check_choice("executor", cfg.executor, ("ensemble", "queue"))
     check_choice("action_frame", cfg.action_frame, ACTION_FRAMES)
+    check_choice("tactile_ref", cfg.tactile_ref, TACTILE_REFS)
     if cfg.hidden % cfg.heads:
         raise VitacError(f"hidden {cfg.hidden} must be divisible by heads {cfg.heads}")
     return cfg, train

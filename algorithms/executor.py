@@ -101,11 +101,44 @@ def _check_finite(td: TensorDict, keys, what: str):
             raise VitacError(f"{what} {k!r} contains NaN or inf; check the env/sensor output before calling act()")
 
 
+class FirstFrames:
+    """Online reference frames: per env row, the first observation of ``keys`` since that row's reset.
+
+    ``attach(obs)`` stores the frames of rows that have none yet and sets ``first_frame_key(k)`` in ``obs``,
+    which is what training reads from the episode's first frame (``dataset.add_first_frames``).
+    """
+
+    def __init__(self, keys):
+        self.keys, self.frames, self.have = list(keys), None, None
+
+    def reset(self, env_ids=None):
+        if env_ids is None or self.have is None:
+            self.frames = self.have = None
+        else:
+            self.have[_rows(env_ids)] = False
+
+    def attach(self, obs: TensorDict) -> TensorDict:
+        from vitacbullet.data.dataset import first_frame_key
+
+        b = obs.batch_size[0]
+        if self.have is None or self.have.shape[0] != b:
+            self.frames, self.have = obs.select(*self.keys).clone(), torch.ones(b, dtype=torch.bool)
+        elif not bool(self.have.all()):
+            rows = torch.nonzero(~self.have).flatten()
+            self.frames[rows] = obs.select(*self.keys)[rows]
+            self.have[rows] = True
+        for k in self.keys:
+            obs.set(first_frame_key(k), self.frames.get(k))
+        return obs
+
+
 class ChunkPolicy:
     """Mixin: act/reset/check_obs_keys for a policy with ``config`` (obs_keys, obs_shapes, executor…)
-    and ``predict_chunk(td) -> (B, K, A)``."""
+    and ``predict_chunk(td) -> (B, K, A)``. Keys in ``config["ref_keys"]`` also reach ``predict_chunk``
+    with their reference frame (``FirstFrames``)."""
 
     executor = None
+    first_frames = None
 
     def set_executor(self, kind: str | None = None, n_action_steps: int | None = None):
         """Choose how chunks are executed (eval may override the config's default)."""
@@ -120,6 +153,8 @@ class ChunkPolicy:
         """``seeds`` (per reset row) is for policies that sample; the ACT family's inference is deterministic."""
         if self.executor is not None:
             self.executor.reset(env_ids)
+        if self.first_frames is not None:
+            self.first_frames.reset(env_ids)
 
     def check_obs_keys(self, env_shapes) -> None:
         """Raise a VitacError when the env lacks a key this policy reads, or gives it another shape.
@@ -158,6 +193,10 @@ class ChunkPolicy:
         _check_finite(obs, keys, "observation")
         if self.executor is None:
             self.set_executor()
+        if self.config.get("ref_keys"):
+            if self.first_frames is None:
+                self.first_frames = FirstFrames([key_tuple(k) for k in self.config["ref_keys"]])
+            obs = self.first_frames.attach(obs)
         was_training = self.training
         self.eval()
         try:

@@ -23,7 +23,7 @@ from vitacbullet.algorithms.encoders import ResNet18, resize
 from vitacbullet.algorithms.executor import ChunkPolicy
 from vitacbullet.algorithms.mot import FusionEncoder
 from vitacbullet.algorithms.normalize import Normalizer
-from vitacbullet.data.dataset import action_chunks, key_str, key_tuple
+from vitacbullet.data.dataset import action_chunks, first_frame_key, key_str, key_tuple
 from vitacbullet.schema import action_reference_index
 
 
@@ -152,8 +152,12 @@ class ACTPolicy(ChunkPolicy, Policy):
         self.register_buffer("tmc_scale", torch.ones(1))  # fitted: std of TMC over training frames
         self.register_buffer("flow_scale", torch.ones(1))
         obs_keys = ["proprio"] + [key_str(k) for g in self.groups for k in g["keys"]]
+        # raw tactile images enter as differences from their reference frame (tactile_ref="first")
+        self.ref_keys = sorted({k for g in self.groups if g["keys"][0][0] == "tactile" for k in g["keys"]}
+                               if cfg.tactile_ref == "first" else [])
         self.config = {**cfg.to_dict(), "options": {}, "train": dict(train or {}), "task": task,
-                       "obs_keys": obs_keys, "obs_shapes": dict(obs_shapes or {}),
+                       "obs_keys": obs_keys, "ref_keys": [key_str(k) for k in self.ref_keys],
+                       "obs_shapes": dict(obs_shapes or {}),
                        "action_offset": 0, "obs_horizon": 1,
                        "modalities": self.modalities, "token_groups": [g["name"] for g in self.groups]}
 
@@ -224,6 +228,9 @@ class ACTPolicy(ChunkPolicy, Policy):
         gi = 0
         for g in self.groups:
             imgs = torch.cat([self._image(obs.get(k), g["kind"], g["hw"]) for k in g["keys"]], 0)
+            if g["keys"][0] in self.ref_keys:
+                imgs = imgs - torch.cat([self._image(obs.get(first_frame_key(k)), g["kind"], g["hw"])
+                                         for k in g["keys"]], 0)
             feat = self.backbones[g["backbone"]](imgs)  # (n·B, C, h, w)
             n = len(g["keys"])
             if g["pooled"]:
@@ -315,7 +322,7 @@ class ACTPolicy(ChunkPolicy, Policy):
     def predict_chunk(self, obs: TensorDict) -> torch.Tensor:
         """Action chunk (B, K, A) in env units with z = 0."""
         dev = self.query_pos.device
-        keys = [key_tuple(k) for k in self.config["obs_keys"]]
+        keys = [key_tuple(k) for k in self.config["obs_keys"]] + [first_frame_key(k) for k in self.ref_keys]
         obs = obs.select(*keys).to(dev)
         pred, _, _ = self(obs)
         return self.unnormalize_chunk(pred, obs.get("proprio")).cpu()

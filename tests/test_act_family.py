@@ -220,3 +220,49 @@ def test_temporal_ensemble_reset_one_row():
     out = ens(2, lambda rows: c + 10)
     assert out[1].item() == 11.0  # fresh row: only the new chunk
     assert 2.0 < out[0].item() < 11.0  # old row: blend of 2 (older, heavier) and 11
+
+
+def _with_first(p, td, frames):
+    from vitacbullet.data.dataset import add_first_frames
+    obs = td[frames].clone()
+    return add_first_frames(obs, td, frames, [tuple(k.split("/")) for k in p.config["ref_keys"]])
+
+
+def test_tactile_ref_is_blind_to_a_texture_shared_with_the_reference(small):
+    """tactile_ref='first' sees frame − first frame: a marker texture added to both (a new pattern each
+    episode, as the sensor randomizes it) changes nothing, while the raw image's policy moves."""
+    frames = torch.tensor([3, 5, 9, 12])  # two from each episode
+    for ref, blind in (("first", True), ("none", False)):
+        p, td = _policy(small, "tactile_act", tactile_ref=ref)
+        assert p.config["ref_keys"] == (["tactile/left", "tactile/right"] if ref == "first" else [])
+        td = td.clone()
+        for pad in ("left", "right"):
+            td["tactile", pad] = td["tactile", pad] // 2  # room for the texture below 255
+        base = p.predict_chunk(_with_first(p, td, frames))
+        tex = torch.randint(0, 100, td["tactile", "left"].shape[1:], generator=torch.Generator().manual_seed(1),
+                            dtype=torch.uint8)
+        for pad in ("left", "right"):
+            td["tactile", pad] = td["tactile", pad] + tex
+        moved = p.predict_chunk(_with_first(p, td, frames))
+        assert torch.allclose(base, moved, atol=1e-5) == blind, ref
+
+
+def test_tactile_ref_online_matches_offline(small):
+    """act() keeps each row's first frame since its reset; offline batches read the episode's first frame."""
+    p, td = _policy(small, "vitacmotor", tactile_ref="first")
+    assert p.config["ref_keys"] == ["tactile/left", "tactile/right"]  # TMC is not a raw image: no reference
+    p.set_executor("queue", 1)
+    starts = [0, 8]  # the two episodes, one per env row
+    p.reset()
+    for t in range(3):
+        online = p.act(td[torch.tensor([s + t for s in starts])].clone())["action"]
+    offline = p.predict_chunk(_with_first(p, td, torch.tensor([s + 2 for s in starts])))[:, 0]
+    torch.testing.assert_close(online, offline)
+    p.reset([1])  # row 1 starts over at frame 10: its reference becomes frame 10, row 0 keeps frame 0
+    out = p.act(td[torch.tensor([3, 10])].clone())["action"]
+    ref = p.predict_chunk(_with_first(p, td, torch.tensor([3])))[:, 0]
+    torch.testing.assert_close(out[0], ref[0])
+    obs1 = td[torch.tensor([10])].clone()
+    for pad in ("left", "right"):
+        obs1.set(("tactile_first", pad), td["tactile", pad][10:11])
+    torch.testing.assert_close(out[1], p.predict_chunk(obs1)[0, 0])

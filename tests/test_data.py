@@ -5,8 +5,8 @@ import os
 import pytest
 import torch
 
-from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, action_chunks, dataset_info, history_index,
-                                      load_dataset, split_by_episode)
+from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, action_chunks, dataset_info, episode_bounds,
+                                      fixed_batches, history_index, load_dataset, split_by_episode)
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
 
@@ -98,6 +98,20 @@ def test_sampler_returns_matching_chunks_and_is_deterministic(ds):
     assert torch.equal(b1["action_chunk"], chunk[b1["index"]]) and torch.equal(b1["action_is_pad"], is_pad[b1["index"]])
     assert torch.equal(b1["pixels", "third"], td["pixels", "third"][b1["index"]])
     assert "tactile" not in b1.keys()  # only the keys the policy reads are loaded
+
+
+def test_sampler_and_validation_batches_carry_each_episodes_first_frame(ds):
+    td, _ = load_dataset(ds)
+    key = ("tactile", "left")
+    spec = BatchSpec([key, "proprio"], chunk_size=2, ref_keys=[key])
+    b = ChunkSampler(td, spec, 32, torch.Generator().manual_seed(0)).sample()
+    ep = td["episode"]
+    first = torch.stack([torch.nonzero(ep == ep[i]).flatten()[0] for i in b["index"]])
+    assert len(set(ep[b["index"]].tolist())) > 1 and bool((first != b["index"]).any())
+    assert torch.equal(b["tactile_first", "left"], td["tactile", "left"][first])
+    n = td.batch_size[0]
+    v, idx = next(fixed_batches(td, spec, 8, 1)), torch.linspace(0, n - 1, 8).round().long()
+    assert torch.equal(v["tactile_first", "left"], td["tactile", "left"][episode_bounds(ep)[0][idx]])
 
 
 def test_sampler_history_and_missing_keys(ds):

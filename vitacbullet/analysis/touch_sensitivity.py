@@ -22,7 +22,7 @@ TOUCH_GROUPS = ("tactile", "tmc", "flow")
 def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_stage: str = "grasp_eraser",
                       frames_per_episode: int = 8, val_fraction: float = 0.1) -> dict:
     from vitacbullet.algorithms.checkpoint import load_policy
-    from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
+    from vitacbullet.data.dataset import add_first_frames, key_tuple, load_dataset, split_by_episode
     from vitacbullet.errors import VitacError
 
     policy = load_policy(checkpoint).eval()
@@ -43,6 +43,8 @@ def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_st
             continue
         sel = press[torch.linspace(0, len(press) - 1, frames_per_episode).long()]
         obs = val[sel].select(*keys).to_tensordict()
+        # reference frames (tactile_ref="first") are the episode's first, the same for real and swapped touch
+        add_first_frames(obs, val, sel, [key_tuple(k) for k in policy.config.get("ref_keys", [])])
         swapped = obs.clone()
         donor = free[len(free) // 2]
         for k in touch:

@@ -12,7 +12,7 @@ Keys in JSON (config.json, meta) are written ``"pixels/third"``; ``key_str``/``k
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -164,11 +164,34 @@ class BatchSpec:
     chunk_size: int
     action_offset: int = 0
     obs_horizon: int = 1
+    ref_keys: list = field(default_factory=list)  # keys whose episode-first frame the batch also carries
 
     @classmethod
     def from_config(cls, config: dict) -> "BatchSpec":
         return cls([key_tuple(k) for k in config["obs_keys"]], int(config["chunk_size"]),
-                   int(config.get("action_offset", 0)), int(config.get("obs_horizon", 1)))
+                   int(config.get("action_offset", 0)), int(config.get("obs_horizon", 1)),
+                   [key_tuple(k) for k in config.get("ref_keys", [])])
+
+
+def first_frame_key(key: tuple) -> tuple:
+    """Where a batch carries the episode's first frame of ``key``: ("tactile", "left") -> ("tactile_first", "left")."""
+    return (f"{key[0]}_first", *key[1:])
+
+
+def add_first_frames(batch: TensorDict, td: TensorDict, frames: torch.Tensor, ref_keys, starts=None) -> TensorDict:
+    """Set ``first_frame_key(k)`` in ``batch`` to the first frame of each of ``frames``' episodes in ``td``.
+
+    A reference frame is what a real tactile pipeline subtracts (the gel before contact); offline it is the
+    episode's first frame, online ``ChunkPolicy`` keeps the first frame after each reset (the same thing).
+    """
+    if not ref_keys:
+        return batch
+    if starts is None:
+        starts, _ = episode_bounds(td["episode"])
+    first = starts[frames.long()]
+    for k in ref_keys:
+        batch.set(first_frame_key(k), td.get(k)[first])
+    return batch
 
 
 class ChunkSampler:
@@ -195,6 +218,7 @@ class ChunkSampler:
         self._hist = history_index(td["episode"].clone(), spec.obs_horizon) if spec.obs_horizon > 1 else None
         self._obs = td.select(*spec.obs_keys) if self._hist is not None else None
         self.generator = generator
+        self._starts = episode_bounds(td["episode"].clone())[0] if spec.ref_keys else None
         self.rb = TensorDictReplayBuffer(storage=TensorStorage(store), sampler=RandomSampler(),
                                          batch_size=batch_size, generator=generator)
 
@@ -207,7 +231,7 @@ class ChunkSampler:
             hidx = self._hist[batch["index"]]  # (B, T_o)
             hist = self._obs[hidx.flatten()].reshape(*hidx.shape)
             batch.update(hist)
-        return batch
+        return add_first_frames(batch, self.td, batch["index"], self.spec.ref_keys, self._starts)
 
 
 def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches: int):
@@ -225,4 +249,4 @@ def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches:
             b.update(td.select(*spec.obs_keys)[hidx[i].flatten()].reshape(len(i), spec.obs_horizon))
         b.set("action_chunk", chunk[i])
         b.set("action_is_pad", is_pad[i])
-        yield b
+        yield add_first_frames(b, td, i, spec.ref_keys)
