@@ -266,3 +266,17 @@ def test_tactile_ref_online_matches_offline(small):
     for pad in ("left", "right"):
         obs1.set(("tactile_first", pad), td["tactile", pad][10:11])
     torch.testing.assert_close(out[1], p.predict_chunk(obs1)[0, 0])
+
+
+def test_encoder_spread_falls_to_zero_for_an_input_that_never_changes(small):
+    from vitacbullet.analysis.encoder_spread import encoder_spread
+
+    p, td = _policy(small, "tactile_act")
+    fresh = encoder_spread(p, td, frames=16)
+    assert fresh["cameras"]["layer4"] > 0.01 and fresh["tactile"]["layer4"] > 0.01, fresh
+    td = td.clone()
+    for pad in ("left", "right"):
+        td["tactile", pad] = td["tactile", pad][:1].expand_as(td["tactile", pad]).clone()
+    frozen = encoder_spread(p, td, frames=16)
+    assert max(frozen["tactile"].values()) < 1e-5, frozen
+    assert frozen["cameras"] == fresh["cameras"]
