@@ -12,8 +12,8 @@ updated with ``TRAIN_OVERRIDES`` below); this dataclass is the architecture only
 Presets:
 - ``tiny``: seconds; tests only.
 - ``cpu``: U-Net 32/64/128 (Policy Consensus: 32/64 per expert and one encoder for both pads, see ``_CONSENSUS_PRESETS``), ResNet-18
-  width 16 on 72×72 crops of 80×80; 4000 steps of batch 32 in about 30 min on CPU cores, one DDIM-10
-  chunk in tens of ms on one core.
+  width 16 on 72×72 crops of 80×80; 9000 steps of batch 32 (Policy Consensus: 4000) in under 30 min on
+  2 cores, one DDIM-10 chunk in tens of ms on one core.
 - ``paper``: the reference's sizes (U-Net down_dims 256/512/1024, full-width ResNet-18) for a GPU.
 """
 from __future__ import annotations
@@ -141,10 +141,14 @@ _PRESETS = {
 # (the reference: AdamW lr 1e-4, betas 0.95/0.999, weight decay 1e-6, 500 warm-up steps, batch 64).
 TRAIN_OVERRIDES = {
     "tiny": dict(),
-    # cpu: ~0.39 s per step on one (shared) core at batch 32 -> 4000 steps in ~26 min
-    "cpu": dict(lr=3e-4, weight_decay=1e-6, batch_size=32, steps=4000, warmup_steps=200),
+    # cpu: 9000 steps of batch 32 took 28.1 min on 2 idle cores (session 6). At 4000 steps (11.8 min)
+    # DP grasped the eraser in 0 of 15 whiteboard episodes, at 9000 in 12 of 15 (README, session 6).
+    "cpu": dict(lr=3e-4, weight_decay=1e-6, batch_size=32, steps=9000, warmup_steps=200),
     "paper": dict(lr=1e-4, weight_decay=1e-6, batch_size=64, steps=100_000, warmup_steps=500),
 }
+# Policy Consensus trains two experts per step (~1.8x DP's step time), so 9000 steps would take about
+# 50 min here; it keeps 4000 (20.8 min, session 5) until a longer run is measured.
+CONSENSUS_TRAIN_OVERRIDES = {"cpu": dict(steps=4000)}
 ADAM_BETAS = (0.95, 0.999)
 
 # Policy Consensus runs one U-Net per expert at every denoising step. On one core a cpu-preset U-Net
@@ -218,4 +222,5 @@ def make_config(cls, name: str, preset: str, info: dict, options: dict):
     if missing:
         raise VitacError(f"cameras {missing} are not in the dataset (it has: {sorted(shapes)}); pick from its cameras")
     cfg = cls.from_preset(preset, proprio_dim=int(info["proprio_dim"]), action_dim=int(info["action_dim"]), **model)
-    return cfg, {**TRAIN_PRESETS[preset], **TRAIN_OVERRIDES[preset], **train}
+    consensus = CONSENSUS_TRAIN_OVERRIDES.get(preset, {}) if name == "policy_consensus" else {}
+    return cfg, {**TRAIN_PRESETS[preset], **TRAIN_OVERRIDES[preset], **consensus, **train}

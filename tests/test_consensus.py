@@ -157,6 +157,17 @@ def test_consensus_cpu_preset_uses_two_level_experts():
     assert ConsensusConfig.from_preset("paper", **dims).down_dims == DiffusionConfig.from_preset("paper", **dims).down_dims
 
 
+def test_cpu_training_steps_dp_and_consensus(data):
+    """DP's cpu preset trains 9000 steps (it grasped nothing at 4000); Policy Consensus keeps 4000 (its
+    steps cost ~1.8x); an explicit option still wins."""
+    _, _, info = data
+    from vitacbullet.algorithms.configuration_diffusion import ConsensusConfig, DiffusionConfig, make_config
+
+    assert make_config(DiffusionConfig, "dp", "cpu", info, {})[1]["steps"] == 9000
+    assert make_config(ConsensusConfig, "policy_consensus", "cpu", info, {})[1]["steps"] == 4000
+    assert make_config(ConsensusConfig, "policy_consensus", "cpu", info, {"steps": 7})[1]["steps"] == 7
+
+
 def test_shared_pad_encoder_runs_both_pads_as_one_batch(data):
     """One encoder for both pads gives each pad exactly the features that encoder gives it alone."""
     _, td, info = data
