@@ -147,7 +147,7 @@ TRAIN_OVERRIDES = {
     "paper": dict(lr=1e-4, weight_decay=1e-6, batch_size=64, steps=100_000, warmup_steps=500),
 }
 # Policy Consensus trains two experts per step (~1.8x DP's step time), so 9000 steps would take about
-# 50 min here; it keeps 4000 (20.8 min, session 5) until a longer run is measured.
+# 47 min here; it keeps 4000 (20.8 min, session 5) until a longer run is measured.
 CONSENSUS_TRAIN_OVERRIDES = {"cpu": dict(steps=4000)}
 ADAM_BETAS = (0.95, 0.999)
 
