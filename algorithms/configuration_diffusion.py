@@ -157,7 +157,7 @@ ADAM_BETAS = (0.95, 0.999)
 # at this size). Two levels per expert brought a DDIM-10 chunk from ~91 ms to ~52–63 ms on one core
 # (bench, session 4). The touch expert's two pads share one encoder and go through it as one batch
 # (a ResNet call at batch 4 costs about what it costs at 2): about 5 % off a chunk in one interleaved
-# A/B run; 46.8–50.9 ms in three bench runs of session 5 (README), at the 50 ms goal, not under it.
+# A/B run; 46.8–50.9 ms in three bench runs of session 5, 45.1–46.3 ms in three of session 6 (README).
 _CONSENSUS_PRESETS = {"cpu": dict(down_dims=(32, 64), share_pad_encoder=True)}
 
 
