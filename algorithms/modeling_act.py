@@ -221,16 +221,20 @@ class ACTPolicy(ChunkPolicy, Policy):
             x = x.permute(0, 3, 1, 2).float() / self.flow_scale
         return resize(x, tuple(hw))
 
+    def _backbone_input(self, obs: TensorDict, g: dict, k) -> torch.Tensor:
+        """What group ``g``'s backbone sees for key ``k``: the image, minus its reference frame for ref keys."""
+        x = self._image(obs.get(k), g["kind"], g["hw"])
+        if k in self.ref_keys:
+            x = x - self._image(obs.get(first_frame_key(k)), g["kind"], g["hw"])
+        return x
+
     def _tokens(self, obs: TensorDict, z: torch.Tensor):
         """Encoder input tokens (B, S, d), positions (1, S, d), modality segments, pooled features."""
         bsz = z.shape[0]
         toks, poss, mods, pooled = [], [], [], []
         gi = 0
         for g in self.groups:
-            imgs = torch.cat([self._image(obs.get(k), g["kind"], g["hw"]) for k in g["keys"]], 0)
-            if g["keys"][0] in self.ref_keys:
-                imgs = imgs - torch.cat([self._image(obs.get(first_frame_key(k)), g["kind"], g["hw"])
-                                         for k in g["keys"]], 0)
+            imgs = torch.cat([self._backbone_input(obs, g, k) for k in g["keys"]], 0)
             feat = self.backbones[g["backbone"]](imgs)  # (n·B, C, h, w)
             n = len(g["keys"])
             if g["pooled"]:

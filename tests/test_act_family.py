@@ -7,7 +7,7 @@ from vitacbullet.algorithms.checkpoint import load_policy
 from vitacbullet.algorithms.executor import ChunkQueue, TemporalEnsemble, exp_weights
 from vitacbullet.algorithms.modeling_act import ACTPolicy
 from vitacbullet.algorithms.training import train
-from vitacbullet.data.dataset import action_chunks, dataset_info, load_dataset
+from vitacbullet.data.dataset import action_chunks, dataset_info, key_tuple, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
 
@@ -225,7 +225,7 @@ def test_temporal_ensemble_reset_one_row():
 def _with_first(p, td, frames):
     from vitacbullet.data.dataset import add_first_frames
     obs = td[frames].clone()
-    return add_first_frames(obs, td, frames, [tuple(k.split("/")) for k in p.config["ref_keys"]])
+    return add_first_frames(obs, td, frames, [key_tuple(k) for k in p.config["ref_keys"]])
 
 
 def test_tactile_ref_is_blind_to_a_texture_shared_with_the_reference(small):

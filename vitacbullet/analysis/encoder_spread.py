@@ -23,7 +23,7 @@ STAGES = ("layer1", "layer2", "layer3", "layer4")
 def encoder_spread(policy, data, frames: int = 64, seed: int = 0) -> dict:
     """{token group: {"input": s, "layer1": s, …, "layer4": s}} for one ACT-family policy (or checkpoint)."""
     from vitacbullet.algorithms.checkpoint import load_policy
-    from vitacbullet.data.dataset import add_first_frames, first_frame_key, load_dataset
+    from vitacbullet.data.dataset import add_first_frames, load_dataset
     from vitacbullet.errors import VitacError
 
     if not isinstance(policy, torch.nn.Module):
@@ -43,9 +43,7 @@ def encoder_spread(policy, data, frames: int = 64, seed: int = 0) -> dict:
     out = {}
     for g in policy.groups:
         k = g["keys"][0]  # the first camera / pad stands for its group
-        x = policy._image(batch.get(k), g["kind"], g["hw"])
-        if k in policy.ref_keys:
-            x = x - policy._image(batch.get(first_frame_key(k)), g["kind"], g["hw"])
+        x = policy._backbone_input(batch, g, k)
         bb, acts = policy.backbones[g["backbone"]], {}
         hooks = [getattr(bb, s).register_forward_hook(lambda m, i, o, s=s: acts.__setitem__(s, o)) for s in STAGES]
         try:

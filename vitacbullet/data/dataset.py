@@ -242,6 +242,7 @@ def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches:
     chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset)
     if spec.obs_horizon > 1:
         hidx = history_index(td["episode"].clone(), spec.obs_horizon)
+    starts = episode_bounds(td["episode"].clone())[0] if spec.ref_keys else None
     for s in range(0, len(idx), batch_size):
         i = idx[s:s + batch_size]
         b = td.select(*spec.obs_keys, "action")[i].clone()
@@ -249,4 +250,4 @@ def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches:
             b.update(td.select(*spec.obs_keys)[hidx[i].flatten()].reshape(len(i), spec.obs_horizon))
         b.set("action_chunk", chunk[i])
         b.set("action_is_pad", is_pad[i])
-        yield add_first_frames(b, td, i, spec.ref_keys)
+        yield add_first_frames(b, td, i, spec.ref_keys, starts)
