@@ -178,7 +178,10 @@ class WhiteboardErasing(Task):
         return {"board_force": np.float32(self.force), "max_board_force": np.float32(self.max_force),
                 "eraser_pose": np.array([*pos, *quat], np.float32),
                 "board_pose": np.concatenate([self.board_pos, self.board_quat]).astype(np.float32),
-                "erased_fraction": np.float32(self.erased.mean())}
+                "erased_fraction": np.float32(self.erased.mean()),
+                # per region (in REGIONS order, the expert's): does a failure leave a cell or a region?
+                **{f"erased_region_{r + 1}": np.float32(self.erased[self.cell_region == r].mean())
+                   for r in range(len(REGIONS))}}
 
     # ---- scripted expert ---------------------------------------------------------------------
     def expert(self, rng, blind: bool = False):

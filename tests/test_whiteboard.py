@@ -55,6 +55,22 @@ def test_force_window_and_damage_threshold(env, monkeypatch):
     assert task.failure == "excessive force"
 
 
+def test_erased_fraction_per_region(env, monkeypatch):
+    """The privileged per-region fractions count the cells of their own region only."""
+    import vitacbullet.tasks.whiteboard_erasing as wb
+
+    env.reset(seed=0)
+    task = env.task
+    first = task.cell_region == 0
+    monkeypatch.setattr(task, "_cells_under_eraser", lambda: first & (np.arange(len(task.cells)) % 3 == 0))
+    for _ in range(wb.DWELL_STEPS):
+        _control_step_with_force(task, 0.5 * (wb.F_MIN + wb.F_MAX))
+    p = task.privileged()
+    assert p["erased_region_1"] == pytest.approx(task.erased[first].mean()) and 0 < p["erased_region_1"] < 1
+    assert p["erased_region_2"] == 0.0
+    assert p["erased_fraction"] == pytest.approx((p["erased_region_1"] + p["erased_region_2"]) / 2)
+
+
 def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
     import vitacbullet.tasks.whiteboard_erasing as wb
 
