@@ -48,8 +48,9 @@ TABLES = {
     "table4": {"tasks": ABLATION_TASKS, "rows": {"concat": "vitacmotor_tmc", "cross-attention": "vitacmotor_cross_attn",
                                                  "MoT": "vitacmotor"}},
     "robustness": {"tasks": ABLATION_TASKS, "rows": {"ViTacMotor": "vitacmotor", "TactileACT": "tactile_act"},
-                   "conditions": (("uniform", "none"), ("nonuniform", "none"), ("temporal", "none"),
-                                  ("none", "object"))},
+                   # the nominal row first (the same cell as Table 1's), so each condition reads against it
+                   "conditions": (("none", "none"), ("uniform", "none"), ("nonuniform", "none"),
+                                  ("temporal", "none"), ("none", "object"))},
 }
 NOMINAL = ("none", "none")
 

@@ -47,6 +47,8 @@ def markdown(report: dict) -> str:
 
 
 def _condition(row) -> str:
+    if (row["lighting"], row["variation"]) == ("none", "none"):
+        return "nominal"
     return f"lighting {row['lighting']}" if row["variation"] == "none" else f"variation {row['variation']}"
 
 

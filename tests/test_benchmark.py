@@ -12,7 +12,7 @@ def test_plan_covers_the_paper_tables():
     assert {t for t, *_ in p["table1"]} == {"tube_collection", "lightbulb_insertion", "whiteboard_erasing",
                                             "pencil_sharpening"}
     assert len(p["table1"]) == 4 * 6 and len(p["table2"]) == 2 * 4 and len(p["table3"]) == 6
-    assert len(p["table4"]) == 2 * 3 and len(p["robustness"]) == 2 * 2 * 4
+    assert len(p["table4"]) == 2 * 3 and len(p["robustness"]) == 2 * 2 * 5
     with pytest.raises(VitacError, match="unknown method"):
         plan(methods=["gpt"])
 
@@ -23,7 +23,7 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path):
     rep = Benchmark(tmp_path, **kw).run()
     assert [r["method"] for r in rep["table1"]] == ["tactile_act"]
     assert {(r["lighting"], r["variation"]) for r in rep["robustness"]} == {
-        ("uniform", "none"), ("nonuniform", "none"), ("temporal", "none"), ("none", "object")}
+        ("none", "none"), ("uniform", "none"), ("nonuniform", "none"), ("temporal", "none"), ("none", "object")}
     row = rep["table1"][0]
     assert set(row["stages"]) == {"grasp_eraser", "first_erase", "second_erase", "whole_task"}
     assert "ci95" in row["stages"]["whole_task"]
@@ -38,7 +38,11 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path):
     assert marker.stat().st_mtime_ns == stamp  # finished cells are not redone
     assert rep2["table1"] == rep["table1"]
     json.loads((tmp_path / "benchmark.json").read_text())
-    assert "| TactileACT | lighting temporal |" in (tmp_path / "benchmark.md").read_text()
+    md = (tmp_path / "benchmark.md").read_text()
+    assert "| TactileACT | lighting temporal |" in md and "| TactileACT | nominal |" in md
+    # the nominal robustness row is Table 1's cell, not a second evaluation
+    nominal = next(r for r in rep["robustness"] if (r["lighting"], r["variation"]) == ("none", "none"))
+    assert nominal["stages"] == row["stages"]
     # report only: tables from the finished cells; a cell never run is listed, not run
     rep3 = Benchmark(tmp_path, resume=True, **dict(kw, methods=["tactile_act", "vitacmotor"])).run(report_only=True)
     assert not (tmp_path / "runs" / "whiteboard_erasing" / "vitacmotor").exists()
