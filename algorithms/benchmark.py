@@ -16,6 +16,7 @@ from vitacbullet.io import read_json, write_json_atomic
 
 TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
 ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
+NOMINAL = ("none", "none")  # (lighting, variation) of Table 1's cells
 
 # method name -> (policy, options). Names are what tables and --methods use.
 METHODS = {
@@ -49,10 +50,9 @@ TABLES = {
                                                  "MoT": "vitacmotor"}},
     "robustness": {"tasks": ABLATION_TASKS, "rows": {"ViTacMotor": "vitacmotor", "TactileACT": "tactile_act"},
                    # the nominal row first (the same cell as Table 1's), so each condition reads against it
-                   "conditions": (("none", "none"), ("uniform", "none"), ("nonuniform", "none"),
+                   "conditions": (NOMINAL, ("uniform", "none"), ("nonuniform", "none"),
                                   ("temporal", "none"), ("none", "object"))},
 }
-NOMINAL = ("none", "none")
 
 # demo recording per preset: camera resolution follows the policies' input size; tactile stays native
 DEMO_SETTINGS = {

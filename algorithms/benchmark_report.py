@@ -47,7 +47,9 @@ def markdown(report: dict) -> str:
 
 
 def _condition(row) -> str:
-    if (row["lighting"], row["variation"]) == ("none", "none"):
+    from vitacbullet.algorithms.benchmark import NOMINAL
+
+    if (row["lighting"], row["variation"]) == NOMINAL:
         return "nominal"
     return f"lighting {row['lighting']}" if row["variation"] == "none" else f"variation {row['variation']}"
 
