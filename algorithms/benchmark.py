@@ -117,14 +117,15 @@ class Benchmark:
         write_json_atomic(marker, rec)
         return rec
 
-    def demos(self, task: str) -> Path:
+    def demos(self, task: str, flows: bool = False) -> Path:
+        """The task's demos; ``flows``: the copy that also stores both DIS flows (the cumulative
+        representation reads them). It is its own folder, so a finished flow-less dataset is never
+        reused where flows are needed; the same seed records the same episodes in both."""
         from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
 
         s = DEMO_SETTINGS[self.preset]
         n = self.demo_episodes or s["episodes"] or DEFAULT_EPISODES[task]
-        flows = any(METHODS[m][1].get("tactile_repr") == "cumulative"
-                    for cells in self.cells.values() for (t, m, *_) in cells if t == task)
-        path = self.out / "demos" / task
+        path = self.out / "demos" / (f"{task}-flows" if flows else task)
 
         def run(p):
             meta = DemoRecorder(task, n, p, seed=self.seed, workers=self.workers, resume=True, flows=flows,
@@ -138,8 +139,8 @@ class Benchmark:
         from vitacbullet.algorithms.checkpoint import has_checkpoint
         from vitacbullet.algorithms.training import train
 
-        data = self.demos(task)
         policy, options = METHODS[method]
+        data = self.demos(task, flows=options.get("tactile_repr") == "cumulative")
         path = self.out / "runs" / task / method
 
         def run(p):

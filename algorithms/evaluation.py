@@ -28,11 +28,12 @@ def env_kwargs_for(config: dict) -> dict:
     shapes = config.get("obs_shapes", {})
     if "pixels/third" in shapes:
         kw["camera_hw"] = tuple(shapes["pixels/third"][:2])
-    for k in ("tactile/left", "tmc/left"):
+    # tactile (h, w, 3), TMC (h, w), flows (h, w, 2): whichever the policy reads fixes the gel camera's size
+    for k in ("tactile/left", "tmc/left", "flow/left/cumulative", "flow/left/transient"):
         if k in shapes:
-            kw["tactile_hw"] = tuple(shapes[k][-3:-1] if k.startswith("tactile") else shapes[k][-2:])
+            kw["tactile_hw"] = tuple(shapes[k][-2:] if k.startswith("tmc") else shapes[k][-3:-1])
             break
-    ds = config.get("dataset") or {}
+    ds = config.get("data") or {}
     res = ds.get("resolutions") if isinstance(ds, dict) else None
     if res:
         kw.setdefault("camera_hw", tuple(res["camera"]))
@@ -134,7 +135,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
             policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
             _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base)
         finally:
-            env.close()
+            env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     results = [done[k] for k in sorted(done) if k < episodes]
     summary = {"task": task, "policy": cfg["policy"], "options": cfg.get("options", {}),
                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),

@@ -126,7 +126,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         model = cls.from_dataset(policy, preset, info, options)
         model.config["data"] = {"path": str(Path(data).resolve()), "episodes": info["episodes"],
                                 "train_frames": train_td.batch_size[0],
-                                "val_frames": 0 if val_td is None else val_td.batch_size[0]}
+                                "val_frames": 0 if val_td is None else val_td.batch_size[0],
+                                "resolutions": meta.get("resolutions")}  # evaluation makes its env with these
         model.config["seed"] = seed
         model.fit_stats(train_td)
         state = None

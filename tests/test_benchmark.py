@@ -48,3 +48,23 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path):
     assert not (tmp_path / "runs" / "whiteboard_erasing" / "vitacmotor").exists()
     assert ["table1", "whiteboard_erasing", "vitacmotor", "none", "none"] in rep3["missing"]
     assert rep3["table1"] == rep["table1"] and "Cells not run" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_cumulative_cells_get_their_own_flow_demos(tmp_path):
+    """A benchmark first run without Table 3's cumulative rows has flow-less demos; resuming with them
+    must record a flows copy (the same episodes) instead of failing on the finished flow-less one."""
+    import torch
+
+    from vitacbullet.data.dataset import load_dataset
+
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], demo_episodes=1, tables=["table3"],
+              steps=2, max_steps=3, progress=False)
+    Benchmark(tmp_path, methods=["act_raw"], **kw).run()
+    assert not (tmp_path / "demos" / "whiteboard_erasing-flows").exists()
+    rep = Benchmark(tmp_path, methods=["act_raw", "act_cumulative"], resume=True, **kw).run()
+    assert [r["label"] for r in rep["table3"]] == ["ACT + raw", "ACT + cumulative"]
+    plain, _ = load_dataset(tmp_path / "demos" / "whiteboard_erasing")
+    flows, _ = load_dataset(tmp_path / "demos" / "whiteboard_erasing-flows")
+    assert ("flow", "left", "cumulative") in flows.keys(include_nested=True)
+    assert ("flow", "left", "cumulative") not in plain.keys(include_nested=True)
+    assert torch.equal(plain["action"], flows["action"])

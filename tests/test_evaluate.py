@@ -86,3 +86,29 @@ def test_touch_sensitivity_sees_touch_only_where_a_policy_reads_it(tiny_demos, t
     assert r["episodes"] == 1 and r["mean_abs_delta_joints"] > 0 and "tmc/left" in r["touch_keys"]
     with pytest.raises(VitacError, match="reads no tactile input"):
         touch_sensitivity(tiny_checkpoint, tiny_demos[0])
+
+
+def test_eval_env_layout_comes_from_the_checkpoint():
+    """The env is made at the resolutions the policy was trained on, whichever tactile key it reads:
+    a flows-only policy (the cumulative representation) too, and from the dataset's record when no
+    tactile key fixes it."""
+    from vitacbullet.algorithms.evaluation import env_kwargs_for
+
+    flows_only = {"obs_shapes": {"pixels/third": [24, 24, 3], "flow/left/cumulative": [18, 24, 2]}}
+    assert env_kwargs_for(flows_only) == {"camera_hw": (24, 24), "tactile_hw": (18, 24)}
+    assert env_kwargs_for({"obs_shapes": {"tmc/left": [18, 24]}})["tactile_hw"] == (18, 24)
+    vision_only = {"obs_shapes": {"pixels/third": [24, 24, 3]},
+                   "data": {"resolutions": {"camera": [24, 24], "tactile": [18, 24]}}}
+    assert env_kwargs_for(vision_only) == {"camera_hw": (24, 24), "tactile_hw": (18, 24)}
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_eval_refuses_another_layout_cleanly(tiny_checkpoint, tmp_path, monkeypatch, workers):
+    """An env at other resolutions than the training data is refused with the layout error itself
+    (the batched env is closed quietly even though its workers never started)."""
+    from vitacbullet.algorithms import evaluation
+
+    real = evaluation.env_kwargs_for
+    monkeypatch.setattr(evaluation, "env_kwargs_for", lambda cfg: dict(real(cfg), camera_hw=(30, 40)))
+    with pytest.raises(VitacError, match="'pixels/third' has shape"):
+        evaluation.evaluate(tiny_checkpoint, 2, tmp_path, workers=workers, max_steps=3, progress=False)
