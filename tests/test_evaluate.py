@@ -112,3 +112,30 @@ def test_eval_refuses_another_layout_cleanly(tiny_checkpoint, tmp_path, monkeypa
     monkeypatch.setattr(evaluation, "env_kwargs_for", lambda cfg: dict(real(cfg), camera_hw=(30, 40)))
     with pytest.raises(VitacError, match="'pixels/third' has shape"):
         evaluation.evaluate(tiny_checkpoint, 2, tmp_path, workers=workers, max_steps=3, progress=False)
+
+
+def test_paired_comparison_of_two_evaluations(tmp_path):
+    """A constant per-episode shift gives exactly that difference and interval; episode order in the
+    files does not matter; evaluations on other seeds are refused; the CLI prints the difference."""
+    from vitacbullet.algorithms.stats import compare_evals, paired_bootstrap
+    from vitacbullet.cli import main
+
+    base = [0.1, 0.5, 0.0, 0.9, 0.3]
+
+    def write(name, values, seeds):
+        eps = [{"episode": k, "final": {"erased_fraction": v}} for k, v in enumerate(values)][::-1]
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({"per_episode": eps, "seeds": seeds}))
+        return tmp_path / name
+
+    a = write("a", [v + 0.25 for v in base], [1, 2, 3, 4, 5])
+    b = write("b", base, [1, 2, 3, 4, 5])
+    r = compare_evals(a, b, "erased_fraction")
+    assert r["diff"] == pytest.approx(0.25) and r["ci95"] == pytest.approx([0.25, 0.25]) and r["episodes"] == 5
+    noisy = paired_bootstrap([1.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+    assert noisy["ci95"][0] < noisy["diff"] == 0.5 < noisy["ci95"][1]
+    with pytest.raises(VitacError, match="different episode seeds"):
+        compare_evals(a, write("c", base, [9, 9, 9, 9, 9]), "erased_fraction")
+    with pytest.raises(VitacError, match="final\\['force'\\]"):
+        compare_evals(a, b, "force")
+    assert main(["compare", str(a), str(b)]) == 0

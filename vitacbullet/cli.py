@@ -19,6 +19,7 @@ COMMANDS = {
     "train": "train",
     "eval": "evaluate",
     "benchmark": "benchmark",
+    "compare": "compare",
     "bench": "bench",
     "tmc-video": "tmc_video",
     "tmc-analysis": "tmc_analysis",
