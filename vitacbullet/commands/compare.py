@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 HELP = ("paired comparison of two evaluations on the same seeds: the mean per-episode difference of a "
-        "final ground-truth value (e.g. erased_fraction) with a bootstrap 95 % interval")
+        "final ground-truth value (e.g. erased_fraction) with a 95-percent bootstrap interval")
 
 
 def add_arguments(p):
