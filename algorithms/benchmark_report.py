@@ -105,12 +105,12 @@ def write_report(out, report: dict) -> None:
 def report_from_evals(eval_dirs, table: str = "table1") -> dict:
     """A report (the benchmark.json layout) from separate ``vitacbullet eval`` output folders."""
     from vitacbullet.algorithms.benchmark import METHODS, TABLES
-    from vitacbullet.io import read_json
+    from vitacbullet.algorithms.evaluation import read_results
 
     labels = {m: lab for lab, m in TABLES[table]["rows"].items()}
     rows, episodes = [], set()
     for d in eval_dirs:
-        r = read_json(Path(d) / "results.json", "evaluation results")
+        r = read_results(d)
         method = next((m for m, (p, o) in METHODS.items() if p == r["policy"] and o == {
             k: v for k, v in r.get("options", {}).items() if k in ("fusion", "tactile_repr")}), r["policy"])
         episodes.add(r["episodes"])

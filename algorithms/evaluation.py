@@ -22,6 +22,17 @@ from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
 
 
+def read_results(path) -> dict:
+    """An evaluation's ``results.json`` (``path``: the eval folder or the file), checked to be one."""
+    f = Path(path)
+    f = f / "results.json" if f.is_dir() else f
+    r = read_json(f, "evaluation results")
+    if not isinstance(r, dict) or not all(k in r for k in ("task", "seeds", "per_episode")):
+        raise VitacError(f"{f} is not an evaluation results.json (no task/seeds/per_episode); "
+                         "pass the results.json that vitacbullet eval writes")
+    return r
+
+
 def env_kwargs_for(config: dict) -> dict:
     """The env layout a checkpoint was trained on (its dataset's resolutions)."""
     kw = {}

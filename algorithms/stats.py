@@ -37,15 +37,12 @@ def paired_bootstrap(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
 def compare_evals(a, b, key: str, n_resamples: int = 10_000, seed: int = 0) -> dict:
     """Paired comparison of two evaluations' per-episode ``final[key]`` (e.g. ``erased_fraction``):
     ``a`` and ``b`` are eval folders or their ``results.json``; they must share the episode seeds."""
-    from pathlib import Path
-
+    from vitacbullet.algorithms.evaluation import read_results
     from vitacbullet.errors import VitacError
-    from vitacbullet.io import read_json
 
     runs = []
-    for r in (a, b):
-        f = Path(r) / "results.json" if Path(r).is_dir() else Path(r)
-        res = read_json(f, "evaluation results")
+    for f in (a, b):
+        res = read_results(f)
         eps = sorted(res["per_episode"], key=lambda e: e["episode"])
         if any(key not in e.get("final", {}) for e in eps):
             have = sorted(eps[0].get("final", {})) if eps else []

@@ -125,7 +125,8 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
     def write(name, values, seeds):
         eps = [{"episode": k, "final": {"erased_fraction": v}} for k, v in enumerate(values)][::-1]
         (tmp_path / name).mkdir()
-        (tmp_path / name / "results.json").write_text(json.dumps({"per_episode": eps, "seeds": seeds}))
+        (tmp_path / name / "results.json").write_text(json.dumps({"task": "whiteboard_erasing", "per_episode": eps,
+                                                                     "seeds": seeds}))
         return tmp_path / name
 
     a = write("a", [v + 0.25 for v in base], [1, 2, 3, 4, 5])
@@ -138,4 +139,7 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
         compare_evals(a, write("c", base, [9, 9, 9, 9, 9]), "erased_fraction")
     with pytest.raises(VitacError, match="final\\['force'\\]"):
         compare_evals(a, b, "force")
+    (tmp_path / "bench.json").write_text(json.dumps({"table1": []}))
+    with pytest.raises(VitacError, match="is not an evaluation results.json"):
+        compare_evals(a, tmp_path / "bench.json", "erased_fraction")
     assert main(["compare", str(a), str(b)]) == 0

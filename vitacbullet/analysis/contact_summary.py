@@ -14,17 +14,13 @@ TOUCH_N = 0.6  # N: a peak board force below this counts as never touching (felt
 
 
 def contact_summary(paths, board_heights: bool = False) -> list:
-    from vitacbullet.io import read_json
+    from vitacbullet.algorithms.evaluation import read_results
     from vitacbullet.tasks.whiteboard_erasing import F_MAX
 
     rows, env = [], None
     try:
         for path in paths:
-            r = read_json(path, "evaluation results")
-            if not isinstance(r, dict) or not all(k in r for k in ("task", "seeds", "per_episode")):
-                from vitacbullet.errors import VitacError
-                raise VitacError(f"{path} is not an evaluation results.json (no task/seeds/per_episode); "
-                                 "pass the results.json that vitacbullet eval writes")
+            r = read_results(path)
             eps = r["per_episode"]
             never = [e for e in eps if e["final"]["max_board_force"] < TOUCH_N]
             touched = [e for e in eps if e["final"]["max_board_force"] >= TOUCH_N]
