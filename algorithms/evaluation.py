@@ -74,14 +74,6 @@ def summarize(episodes: list, stages: tuple) -> dict:
     return out
 
 
-def failure_counts(episodes: list) -> dict:
-    c = {}
-    for e in episodes:
-        if e["failure"]:
-            c[e["failure"]] = c.get(e["failure"], 0) + 1
-    return c
-
-
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
@@ -90,7 +82,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 
     from vitacbullet.algorithms.checkpoint import load_policy
     from vitacbullet.envs.torchrl_env import episode_seed
-    from vitacbullet.tasks import failure_names, task_class
+    from vitacbullet.tasks import failure_counts, failure_names, task_class
 
     check_choice("lighting mode", lighting, LIGHTING_MODES)
     check_choice("variation", variation, VARIATIONS)
@@ -228,7 +220,10 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
 
 def results_markdown(summary: dict) -> str:
     st = summary["stages"]
-    lines = [f"# {summary['policy']} on {summary['task']}",
+    # an ablation variant is the policy plus its options; without them the title reads like the full method
+    opts = ", ".join(f"{k}={v}" for k, v in sorted((summary.get("options") or {}).items()))
+    title = f"{summary['policy']} ({opts})" if opts else summary["policy"]
+    lines = [f"# {title} on {summary['task']}",
              "", f"lighting `{summary['lighting']}`, variation `{summary['variation']}`, "
              f"{summary['episodes']} episodes, seed {summary['seed']}", "",
              "| stage | success | 95 % CI (Wilson) |", "|---|---|---|"]

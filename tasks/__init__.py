@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import importlib
+from collections import Counter
 
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.schema import TASKS
@@ -48,3 +49,9 @@ def failure_names(task) -> tuple:
     """Failure codes as stored in tensors: 0 = none, then the task's reasons, then "timeout"."""
     cls = task_class(task) if isinstance(task, str) else task
     return ("",) + tuple(cls.failures) + ("timeout",)
+
+
+def failure_counts(records) -> dict:
+    """How often each failure reason occurs in episode records (dicts with a ``"failure"`` name, "" for none);
+    the one tally used by evaluation, demo recording and the expert checks."""
+    return dict(Counter(r["failure"] for r in records if r["failure"]))

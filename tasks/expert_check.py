@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from vitacbullet.envs.base import VitacEnv
+from vitacbullet.tasks import failure_counts
 
 
 def _visible_pixels(rig, body: int) -> int:
@@ -63,7 +64,7 @@ def check(task: str, seeds, variation: str = "none", camera_hw=(128, 128), tacti
     out = {"task": task, "variation": variation, "episodes": len(runs),
            "success_rate": float(np.mean([r["success"] for r in runs])),
            "stage_rates": {s: float(np.mean([r["stage"][s] for r in runs])) for s in stages},
-           "failures": {f: sum(r["failure"] == f for r in runs) for f in sorted({r["failure"] for r in runs if r["failure"]})},
+           "failures": failure_counts(runs),
            "steps_mean": float(np.mean([r["steps"] for r in runs])),
            "steps_range": [int(min(r["steps"] for r in runs)), int(max(r["steps"] for r in runs))],
            "failed_seeds": [r["seed"] for r in runs if not r["success"]],

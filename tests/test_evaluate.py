@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from vitacbullet.algorithms.evaluation import evaluate
+from vitacbullet.algorithms.evaluation import evaluate, results_markdown
 from vitacbullet.algorithms.stats import wilson_interval
 from vitacbullet.errors import VitacError
 
@@ -29,6 +29,15 @@ def test_eval_writes_results_video_and_is_deterministic(tiny_checkpoint, tmp_pat
     md = (tmp_path / "a" / "results.md").read_text()
     assert "whole_task" in md and "| erased_fraction |" in md
     json.loads((tmp_path / "a" / "results.json").read_text())
+
+
+def test_results_title_names_ablation_options():
+    base = {"policy": "vitacmotor", "task": "whiteboard_erasing", "lighting": "none", "variation": "none",
+            "episodes": 1, "seed": 0, "failures": {}, "per_episode": [],
+            "stages": {"grasp_eraser": {"success": 1.0, "successes": 1, "ci95": [0.2, 1.0]}}}
+    assert results_markdown(base).startswith("# vitacmotor on whiteboard_erasing\n")
+    variant = dict(base, options={"tactile_repr": "tmc", "fusion": "concat"})
+    assert results_markdown(variant).startswith("# vitacmotor (fusion=concat, tactile_repr=tmc) on whiteboard_erasing\n")
 
 
 @pytest.mark.parametrize("lighting,variation", [("uniform", "none"), ("nonuniform", "none"),

@@ -219,3 +219,12 @@ def test_expert_tolerance_probe_restores_constants():
         expert_tolerance("whiteboard_erasing", [0.0], episodes=1, constants={"BOARD_Q": 1})
     with pytest.raises(VitacError, match="not a number"):
         expert_tolerance("whiteboard_erasing", [0.0], episodes=1, constants={"REGIONS": 1})
+
+
+def test_failure_counts_tallies_reasons_only():
+    from vitacbullet.tasks import failure_counts, failure_names
+
+    recs = [{"failure": f} for f in ("", "timeout", "dropped eraser", "timeout", "")]
+    assert failure_counts(recs) == {"timeout": 2, "dropped eraser": 1}
+    assert failure_counts(iter(recs)) == failure_counts(recs)  # generators too (demo recording passes one)
+    assert failure_names("whiteboard_erasing") == ("", "excessive force", "dropped eraser", "timeout")

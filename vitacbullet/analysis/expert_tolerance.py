@@ -23,7 +23,7 @@ import json
 
 def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
                      max_steps: int | None = None, blind: bool = False) -> dict:
-    from vitacbullet.algorithms.evaluation import failure_counts
+    from vitacbullet.tasks import failure_counts
     from vitacbullet.envs.base import VitacEnv
     from vitacbullet.errors import VitacError
     from vitacbullet.tasks import task_class

@@ -26,7 +26,7 @@ from tensordict import TensorDict
 
 from vitacbullet.errors import VitacError
 from vitacbullet.io import read_json, write_json_atomic
-from vitacbullet.tasks import failure_names, task_class
+from vitacbullet.tasks import failure_counts, failure_names, task_class
 
 # paper demo counts (Table 1)
 DEFAULT_EPISODES = {"tube_collection": 35, "lightbulb_insertion": 60, "whiteboard_erasing": 50,
@@ -254,10 +254,7 @@ class DemoRecorder:
         from vitacbullet.schema import CAMERA_HW, TACTILE_HW
 
         succ = sum(r["success"] for r in considered)
-        fails = {}
-        for r in considered:
-            if not r["success"]:
-                fails[r["failure"]] = fails.get(r["failure"], 0) + 1
+        fails = failure_counts(r for r in considered if not r["success"])
         return {
             "task": self.task, "episodes": len(kept), "frames": int(data.shape[0]), "seed": self.seed,
             "sensor": self.env_kwargs.get("sensor") or _task_sensor(self.task),
