@@ -23,10 +23,9 @@ import json
 
 def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
                      max_steps: int | None = None, blind: bool = False) -> dict:
-    from vitacbullet.tasks import failure_counts
     from vitacbullet.envs.base import VitacEnv
     from vitacbullet.errors import VitacError
-    from vitacbullet.tasks import task_class
+    from vitacbullet.tasks import failure_counts, task_class
 
     module = importlib.import_module(task_class(task).__module__)
     saved = {}
