@@ -48,6 +48,28 @@ def test_two_workers_give_byte_identical_data(recorded, tmp_path):
         assert torch.equal(a[k], b[k]), k
 
 
+def test_consolidation_streams_episodes_in_order(tmp_path):
+    """The kept episodes are copied one by one into data/ (not concatenated in RAM: the whiteboard's
+    flow dataset is ~16 GB), in attempt order, each frame with its episode index; a failed attempt
+    between them leaves no trace."""
+    rec = DemoRecorder("whiteboard_erasing", 2, tmp_path / "d", env_kwargs=KW, progress=False)
+    eps = {}
+    for k, n in ((0, 3), (2, 5)):
+        ep = TensorDict({"proprio": torch.randn(n, 4), "action": torch.randn(n, 2),
+                         "step": torch.arange(n), "tactile": {"left": torch.randint(0, 255, (n, 6, 8, 3), dtype=torch.uint8)}},
+                        batch_size=[n])
+        ep.memmap_(tmp_path / "d" / "episodes" / f"{k:06d}")
+        eps[k] = ep.clone()
+    done = {0: {"success": True}, 1: {"success": False, "failure": "timeout"}, 2: {"success": True}}
+    meta = rec._consolidate([0, 2], done)
+    td = TensorDict.load_memmap(tmp_path / "d" / "data")
+    assert td.shape == (8,) and meta["frames"] == 8 and meta["episode_lengths"] == [3, 5]
+    assert td["episode"].tolist() == [0] * 3 + [1] * 5
+    for key in ("proprio", "action", "step", ("tactile", "left")):
+        assert torch.equal(td[key], torch.cat([eps[0][key], eps[2][key]])), key
+    assert meta["attempted"] == 3 and not (tmp_path / "d" / "episodes").exists()
+
+
 def test_existing_output_needs_resume(recorded):
     out, _ = recorded
     with pytest.raises(VitacError, match="new --out"):

@@ -225,15 +225,22 @@ class DemoRecorder:
         return rec
 
     def _consolidate(self, kept: list, done: dict) -> dict:
-        eps = []
-        for i, k in enumerate(kept):
-            td = TensorDict.load_memmap(self.out / "episodes" / f"{k:06d}").clone()
-            td["episode"] = torch.full((td.shape[0],), i, dtype=torch.int64)
-            eps.append(td)
-        data = torch.cat(eps, 0)
+        # Streamed episode by episode into a preallocated memmap: with flows the whiteboard's 50 demos
+        # are ~16 GB, and reading them all into RAM to torch.cat them was killed for memory on a
+        # 24 GB machine (session 11).
+        eps = [TensorDict.load_memmap(self.out / "episodes" / f"{k:06d}") for k in kept]
+        proto = eps[0][:1].clone()
+        proto["episode"] = torch.zeros(1, dtype=torch.int64)
         tmp = self.out / ".tmp-data"
         shutil.rmtree(tmp, ignore_errors=True)
-        data.memmap_(tmp)
+        data = proto.expand(sum(ep.shape[0] for ep in eps)).memmap_like(tmp)
+        start = 0
+        for i, ep in enumerate(eps):
+            n = ep.shape[0]
+            data[start:start + n].update_(ep)
+            data["episode"][start:start + n] = i
+            start += n
+        del eps
         shutil.rmtree(self.out / "data", ignore_errors=True)
         os.replace(tmp, self.out / "data")
         attempted = max(kept) + 1  # attempts considered: everything up to the last kept one
