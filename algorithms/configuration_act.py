@@ -10,8 +10,10 @@ Architecture per policy (what the options select; see README notes):
 | vitacmotor    | p=[z, proprio MLP], I=cameras, T=tactile, Corr=TMC (own ResNets) | fusion=mot/concat/cross_attn (paper residual form) |
 
 ``tactile_repr`` for ``act`` (Table 3): none | raw (tactile RGB) | cumulative (("flow",pad,"cumulative"), 2 ch) |
-tmc (1 ch). For ``vitacmotor`` (Table 2): tmc (T + Corr, default) | raw (T only) | cumulative (T + cumulative
-flow as the Corr modality) | none (vision + proprio only). Table 2: Base = raw+concat, +TMC = tmc+concat,
+tmc (1 ch); ``act`` with raw builds the same token groups, and so the same network, as ``tactile_act``
+(Table 3's "ACT + raw" row repeats TactileACT's cell exactly: README, session 11).
+For ``vitacmotor`` (Table 2): tmc (T + Corr, default) | raw (T only) | cumulative (T + cumulative flow as
+the Corr modality) | none (vision + proprio only). Table 2: Base = raw+concat, +TMC = tmc+concat,
 +MoT = raw+mot, full = tmc+mot. Table 4: concat / cross_attn / mot, all with tmc.
 """
 from __future__ import annotations
