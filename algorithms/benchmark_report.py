@@ -87,7 +87,7 @@ def bar_charts(report: dict, out: Path) -> list:
         fig.suptitle(TITLES[name], fontsize=10)
         fig.tight_layout()
         p = out / f"{name}.png"
-        fig.savefig(p, dpi=110)
+        fig.savefig(p, dpi=110, bbox_inches="tight")  # a one-task table's title is wider than its axes
         plt.close(fig)
         paths.append(p)
     return paths
