@@ -228,3 +228,32 @@ def test_failure_counts_tallies_reasons_only():
     assert failure_counts(recs) == {"timeout": 2, "dropped eraser": 1}
     assert failure_counts(iter(recs)) == failure_counts(recs)  # generators too (demo recording passes one)
     assert failure_names("whiteboard_erasing") == ("", "excessive force", "dropped eraser", "timeout")
+
+
+def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
+    """Episodes that end aligned made exactly the turn each needed (correlation 1); a policy that turns
+    every bulb by the same angle shows no correlation, whatever its initial errors."""
+    import json
+
+    from vitacbullet.analysis.bulb_yaw import circular_correlation, initial_yaw_errors, bulb_yaw, main
+
+    seeds = [11, 12, 13, 14]
+    start = initial_yaw_errors("lightbulb_insertion", seeds)
+    assert len(set(round(s) for s in start)) == 4  # the scenes differ: a real test of the turn
+
+    def write(name, final_deg):
+        eps = [{"episode": k, "final": {"yaw_error": float(np.radians(f))}} for k, f in enumerate(final_deg)]
+        p = tmp_path / name
+        p.write_text(json.dumps({"task": "lightbulb_insertion", "policy": name, "seeds": seeds, "per_episode": eps}))
+        return p
+
+    aligned, = bulb_yaw([write("aligned.json", [0.0, 1.0, -1.0, 0.5])])
+    assert aligned["final_within_tolerance"] == 4 and aligned["turn_correlation"] > 0.99
+    same = [((s + 40.0 + 180.0) % 360.0) - 180.0 for s in start]  # every bulb turned by the same +40 deg
+    blind, = bulb_yaw([write("blind.json", same)])
+    assert blind["turn_made_deg"] == [40] * 4 and not blind["turn_correlation"] > 0.5
+    a = np.random.default_rng(0).uniform(-180, 180, 50)
+    assert circular_correlation(a, a + 25.0) > 0.999
+    (tmp_path / "wb.json").write_text(json.dumps({"task": "whiteboard_erasing", "seeds": [1], "per_episode": [{"episode": 0, "final": {}}]}))
+    assert main([str(tmp_path / "wb.json")]) == 2
+    assert main([]) == 2

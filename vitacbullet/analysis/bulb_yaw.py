@@ -1,0 +1,132 @@
+"""Did an evaluated lightbulb policy turn the bulb to the socket? Turn needed against turn made.
+
+The plug fits the socket's slot at one yaw (within about 5 degrees). Reads evaluation ``results.json``
+files, re-creates each episode's initial scene from its seed (resets only, no policy) to get the
+yaw error it started with (bulb key against socket slot), and compares it with the yaw error the
+episode ended with: the turn the policy made is their difference. A policy that sees the key and the
+slot turns by what each episode needs (circular correlation near 1, final errors near 0); one that
+cannot see them makes about the same turn every episode (correlation near 0, final errors spread as
+widely as the initial ones).
+
+``--frames OUT.png`` also draws what the cameras show of those cues: one expert episode's third and
+wrist views at a few steps, at each ``--resolutions`` size (the ``cpu`` preset's cameras are 64 px).
+
+    python -m vitacbullet.analysis.bulb_yaw RESULTS.json [...] [--frames OUT.png --seed S --steps 40 120]
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+ALIGN_DEG = 5.0  # the slot's yaw tolerance (tasks/lightbulb_insertion.py: the align_with_socket stage)
+
+
+def wrap_deg(a):
+    return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
+
+
+def circular_correlation(a_deg, b_deg) -> float:
+    """Circular correlation coefficient of two angle samples (Jammalamadaka and SenGupta, 2001)."""
+    a, b = np.radians(a_deg), np.radians(b_deg)
+    sa = np.sin(a - np.angle(np.exp(1j * a).mean()))
+    sb = np.sin(b - np.angle(np.exp(1j * b).mean()))
+    den = np.sqrt((sa ** 2).sum() * (sb ** 2).sum())
+    return float((sa * sb).sum() / den) if den > 0 else float("nan")
+
+
+def initial_yaw_errors(task: str, seeds, lighting: str = "none", variation: str = "none") -> list:
+    """The yaw error (degrees) each seed's scene starts with, from resets of the task's env."""
+    from vitacbullet.envs.base import VitacEnv
+
+    env = VitacEnv(task, lighting=lighting, variation=variation, camera_hw=(16, 16), tactile_hw=(18, 24))
+    try:
+        return [float(np.degrees(env.reset(seed=int(s))[1]["privileged"]["yaw_error"])) for s in seeds]
+    finally:
+        env.close()
+
+
+def bulb_yaw(paths) -> list:
+    from vitacbullet.algorithms.evaluation import read_results
+    from vitacbullet.errors import VitacError
+
+    rows = []
+    for path in paths:
+        r = read_results(path)
+        eps = r["per_episode"]
+        if r["task"] != "lightbulb_insertion" or not all("yaw_error" in e.get("final", {}) for e in eps):
+            raise VitacError(f"{path}: not a lightbulb_insertion evaluation with per-episode final yaw_error; "
+                             "pass the results.json of a lightbulb evaluation")
+        start = initial_yaw_errors(r["task"], [r["seeds"][e["episode"]] for e in eps],
+                                   r.get("lighting", "none"), r.get("variation", "none"))
+        final = [float(np.degrees(e["final"]["yaw_error"])) for e in eps]
+        needed, made = wrap_deg(-np.array(start)), wrap_deg(np.array(final) - np.array(start))
+        rows.append({"results": str(path), "policy": r.get("policy"), "episodes": len(eps),
+                     "mean_abs_initial_deg": round(float(np.abs(start).mean()), 1),
+                     "mean_abs_final_deg": round(float(np.abs(final).mean()), 1),
+                     "final_within_tolerance": int((np.abs(final) < ALIGN_DEG).sum()),
+                     "turn_correlation": round(circular_correlation(made, needed), 3),
+                     "turn_needed_deg": [round(float(x)) for x in needed],
+                     "turn_made_deg": [round(float(x)) for x in made]})
+    return rows
+
+
+def cue_frames(out, seed: int = 0, steps=(40, 120), resolutions=(64, 224)) -> str:
+    """One expert episode's third and wrist views at ``steps``, one row pair per resolution."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vitacbullet.envs.base import VitacEnv
+
+    shots = {}
+    for px in resolutions:
+        env = VitacEnv("lightbulb_insertion", expert=True, camera_hw=(px, px), tactile_hw=(18, 24))
+        try:
+            obs, info = env.reset(seed=seed)
+            for t in range(max(steps) + 1):
+                if t in steps:
+                    shots[px, t] = (obs["pixels"]["third"].copy(), obs["pixels"]["wrist"].copy())
+                obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+                if term or trunc:
+                    break
+        finally:
+            env.close()
+    cols = [(t, view) for t in steps for view in (0, 1)]
+    fig, ax = plt.subplots(len(resolutions), len(cols), figsize=(2.3 * len(cols), 2.5 * len(resolutions)), squeeze=False)
+    for i, px in enumerate(resolutions):
+        for j, (t, view) in enumerate(cols):
+            a = ax[i, j]
+            a.axis("off")
+            if (px, t) in shots:
+                a.imshow(shots[px, t][view], interpolation="nearest")
+            a.set_title(f"{('third', 'wrist')[view]}, {px} px, step {t}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return str(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("results", nargs="*")
+    p.add_argument("--frames", default=None, help="also write the cue frames PNG here")
+    p.add_argument("--seed", type=int, default=0, help="the expert episode of --frames")
+    p.add_argument("--steps", type=int, nargs="+", default=[40, 120])
+    p.add_argument("--resolutions", type=int, nargs="+", default=[64, 224])
+    a = p.parse_args(argv)
+    from vitacbullet.errors import VitacError, run_script
+
+    def report():
+        if not a.results and not a.frames:
+            raise VitacError("nothing to do: pass lightbulb results.json files and/or --frames OUT.png")
+        for row in bulb_yaw(a.results):
+            print(row)
+        if a.frames:
+            print("wrote", cue_frames(a.frames, a.seed, tuple(a.steps), tuple(a.resolutions)))
+
+    return run_script(report, "bulb_yaw")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
