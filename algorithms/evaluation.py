@@ -82,7 +82,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 
     from vitacbullet.algorithms.checkpoint import load_policy
     from vitacbullet.envs.torchrl_env import episode_seed
-    from vitacbullet.tasks import failure_counts, failure_names, task_class
+    from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
 
     check_choice("lighting mode", lighting, LIGHTING_MODES)
     check_choice("variation", variation, VARIATIONS)
@@ -101,6 +101,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     if task is None:
         raise VitacError(f"checkpoint {checkpoint} does not record its task; pass --task")
     tcls = task_class(task)
+    check_task_revision(task, cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
+                        "train it again on demos of this version")
     out = Path(out)
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
                 "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
@@ -140,7 +142,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         finally:
             env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     results = [done[k] for k in sorted(done) if k < episodes]
-    summary = {"task": task, "policy": cfg["policy"], "options": cfg.get("options", {}),
+    summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
                "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
                "episodes": len(results), "stages": summarize(results, tcls.stages),

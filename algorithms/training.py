@@ -46,6 +46,7 @@ from tensordict import TensorDict
 
 from vitacbullet.algorithms import checkpoint as ckpt
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.tasks import check_task_revision
 
 
 def cosine_with_warmup(warmup: int, total: int, floor: float = 0.0):
@@ -106,6 +107,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     if resume and not ckpt.has_checkpoint(out):
         raise VitacError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a new run")
     td, meta = load_dataset(data)
+    check_task_revision(meta.get("task"), meta.get("task_revision", 1), f"dataset {data}", "record the demos again")
     info = dataset_info(td, meta)
     train_td, val_td = split_by_episode(td, val_fraction)
 
@@ -127,7 +129,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         model.config["data"] = {"path": str(Path(data).resolve()), "episodes": info["episodes"],
                                 "train_frames": train_td.batch_size[0],
                                 "val_frames": 0 if val_td is None else val_td.batch_size[0],
-                                "resolutions": meta.get("resolutions")}  # evaluation makes its env with these
+                                "resolutions": meta.get("resolutions"),  # evaluation makes its env with these
+                                "task_revision": meta.get("task_revision", 1)}
         model.config["seed"] = seed
         model.fit_stats(train_td)
         state = None

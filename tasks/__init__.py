@@ -41,6 +41,18 @@ def task_class(name: str):
     return getattr(module, cls)
 
 
+def check_task_revision(task, revision, what: str, fix: str) -> None:
+    """Refuse ``what`` (demos, a checkpoint) made with another revision of ``task``'s scene: a policy
+    trained on one version is not a result on the other (``Task.revision``). Datasets of other tasks (a
+    user's own recordings, the tests' synthetic ones) have no revision to check."""
+    if task not in TASKS:
+        return
+    now = task_class(task).revision
+    if int(revision) != now:
+        raise VitacError(f"{what} was made with revision {revision} of task {task!r}, but this version's "
+                         f"{task!r} is revision {now} (README: the task changed); {fix}")
+
+
 def make_task(name: str):
     return task_class(name)()
 

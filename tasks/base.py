@@ -20,6 +20,10 @@ class Task:
     failures: tuple = ()  # the reasons evaluate() may report; "timeout" is added by the env
     max_steps: int = 300
     num_arms: int = 1
+    # bumped when the scene or its scoring changes so that demos, checkpoints and results from before
+    # are no longer comparable; recorded in meta.json, the checkpoint config and results.json, and
+    # training and evaluation refuse a mismatch (counted from session 12: the boards before are not)
+    revision: int = 1
 
     def load(self, rig) -> None:
         """Create the scene's bodies once (the env reuses them across episodes)."""

@@ -7,11 +7,18 @@ Pushed at a wrong yaw or off the slot, the plug rests on the socket's top: the f
 moves ("jammed" if it is held above F_JAM for JAM_STEPS). Fully in and pushed with at least F_CLICK for
 CLICK_STEPS, the contacts engage and the bulb lights (its colour turns bright yellow: the cameras see it).
 
-What vision lacks, and touch gives: the bulb body is round, so how it turned in the grasp shows only
-through a small mark on its top and the plug under it is hidden by the fingers and the bulb itself;
-whether the plug is on the slot, jammed on its edge or in shows as the force (the gel's normal and
-shear) rising with or without progress. The expert reads the in-hand yaw with a few degrees of error
-(a visual estimate) and, when the force rises without progress, searches in yaw and position.
+What vision gives, roughly: the turn to make. The socket and the bulb each start within YAW_RANGE of
+a nominal yaw, and each shows its key side by a stripe (dark on the bulb's top, seen by the wrist
+camera as it comes down to grasp; pale on the socket's top, beside the bulb as it hovers), large enough
+for the `cpu` preset's 64 px cameras. What vision lacks, and touch gives: the bulb body is round and
+the plug under it is hidden by the fingers and the bulb, so whether a 5-degree fit was met shows
+only as the force (the gel's normal and shear) rising with or without progress. The expert reads the
+in-hand yaw with a few degrees of error (a visual estimate) and, when the force rises without
+progress, searches in yaw and position.
+
+Session 12 (README) found the first version, with both yaws drawn over the full circle and one-pixel
+cues (a 4 x 6 mm mark, a dark slot in a dark square block), unlearnable: no policy turned the bulb by
+what an episode needed.
 """
 from __future__ import annotations
 
@@ -48,6 +55,9 @@ CLICK_STEPS = 3
 F_JAM = 6.0  # N held for JAM_STEPS control steps with the plug not in: jammed
 JAM_STEPS = 5
 F_BACKOFF = 1.5  # N, the expert lifts and searches above this when the plug makes no progress
+YAW_RANGE = np.radians(45)  # socket and bulb (in its stand) each start within this of yaw 0
+KEY_RGBA = (0.12, 0.1, 0.1, 1.0)  # the key stripe on the (pale) bulb's top: dark
+SOCKET_KEY_RGBA = (0.92, 0.92, 0.88, 1.0)  # the key stripe on the (dark) socket's top: pale
 
 
 class LightbulbInsertion(Task):
@@ -56,6 +66,7 @@ class LightbulbInsertion(Task):
     stages = ("align_with_socket", "insert_light_on", "whole_task")
     failures = ("jammed", "dropped bulb")
     max_steps = 400
+    revision = 2  # 2: yaws within YAW_RANGE, key stripes on bulb and socket (session 12)
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -73,7 +84,7 @@ class LightbulbInsertion(Task):
         r, h = self.obj["radius"], self.obj["height"]
         # socket: a block with the keyed slot, random position and yaw
         self.socket_xy = np.array(SOCKET_XY) + rng.uniform(-0.02, 0.02, 2)
-        self.socket_yaw = float(rng.uniform(-np.pi, np.pi))
+        self.socket_yaw = float(rng.uniform(-YAW_RANGE, YAW_RANGE))
         gap = (PEG[0] + CLEAR, PEG[1] + CLEAR)
         notch = (KEY[0] + CLEAR, 2 * KEY[1] + CLEAR)
         boxes = [((SOCKET_OUTER, SOCKET_OUTER, SOCKET_FLOOR / 2), (0.0, 0.0, SOCKET_FLOOR / 2))]
@@ -82,12 +93,15 @@ class LightbulbInsertion(Task):
         spring = [((gap[0], gap[1] + notch[1] / 2, CONTACT_RISE / 2),
                    (0.0, notch[1] / 2, SOCKET_FLOOR + CONTACT_RISE / 2))]
         self.contacts = boxes_body(c, spring, (0.8, 0.65, 0.2, 1.0), (*self.socket_xy, 0.0), yaw_quat(c, self.socket_yaw))
+        # the socket's key side: a stripe on its top between the notch and the edge, visual only
+        key = [((0.008, 0.0025, 0.0003), (0.0, SOCKET_OUTER - 0.004, SOCKET_TOP + 0.0003))]
+        self.socket_key = boxes_body(c, key, SOCKET_KEY_RGBA, (*self.socket_xy, 0.0), yaw_quat(c, self.socket_yaw), collide=False)
         c.changeDynamics(self.contacts, -1, contactStiffness=CONTACT_K, contactDamping=CONTACT_DAMP)
         c.changeDynamics(self.socket, -1, lateralFriction=0.3)  # smooth plastic
         # stand: a cup whose pocket holds the plug loosely; the bulb rests on its rim
         self.stand_xy = np.array(STAND_XY) + rng.uniform(-0.015, 0.015, 2)
         self.stand = boxes_body(c, cup((STAND_INNER, STAND_INNER), STAND_H), STAND_RGBA, (*self.stand_xy, 0.0))
-        self.bulb = self._make_bulb(c, r, h, self.obj["rgba"], float(rng.uniform(-np.pi, np.pi)))
+        self.bulb = self._make_bulb(c, r, h, self.obj["rgba"], float(rng.uniform(-YAW_RANGE, YAW_RANGE)))
         for _ in range(40):
             c.stepSimulation()
         self.hold = GraspHold(c, self.arm, self.bulb)
@@ -104,10 +118,12 @@ class LightbulbInsertion(Task):
         boxes = [((*PEG, PEG_L / 2), (0.0, 0.0, 0.0)), ((*KEY, PEG_L / 2), (0.0, PEG[1] + KEY[1], 0.0))]
         col = c.createCollisionShapeArray([c.GEOM_BOX] * 2, halfExtents=[list(b[0]) for b in boxes],
                                           collisionFramePositions=[list(b[1]) for b in boxes])
-        # a mark on the bulb's top on the key side: what a camera can see of the plug's orientation
-        boxes.append(((0.002, 0.003, 0.0006), (0.0, r - 0.004, h + PEG_L / 2 + 0.0006)))
+        # a stripe on the bulb's top from its centre towards the key side: what a camera sees of the
+        # plug's orientation (visual only, 0.6 mm proud of the top, which no finger touches)
+        boxes.append(((0.002, r / 2, 0.0003), (0.0, r / 2 - 0.001, h + PEG_L / 2 + 0.0003)))
         vis = c.createVisualShapeArray([c.GEOM_BOX] * 3, halfExtents=[list(b[0]) for b in boxes],
-                                       visualFramePositions=[list(b[1]) for b in boxes], rgbaColors=[PLUG_RGBA] * 3)
+                                       visualFramePositions=[list(b[1]) for b in boxes],
+                                       rgbaColors=[PLUG_RGBA, PLUG_RGBA, KEY_RGBA])
         z = STAND_H + h / 2 + 0.0005
         return c.createMultiBody(self.obj["mass"], body_col, body_vis, basePosition=[*self.stand_xy, z],
                                  baseOrientation=yaw_quat(c, yaw), linkMasses=[0.004],

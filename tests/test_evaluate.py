@@ -152,3 +152,18 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
     with pytest.raises(VitacError, match="is not an evaluation results.json"):
         compare_evals(a, tmp_path / "bench.json", "erased_fraction")
     assert main(["compare", str(a), str(b)]) == 0
+
+
+def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos, tiny_checkpoint, tmp_path, monkeypatch):
+    """After a task's scene changes (its ``revision`` bumped), training on its old demos and evaluating
+    a checkpoint trained on them are one-line errors that say what to redo."""
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing
+
+    assert tiny_demos[1]["task_revision"] == WhiteboardErasing.revision == 1
+    monkeypatch.setattr(WhiteboardErasing, "revision", 2)
+    with pytest.raises(VitacError, match="revision 1 of task 'whiteboard_erasing'.*record the demos again"):
+        train("act", tiny_demos[0], tmp_path / "run", preset="tiny", steps=1, progress=False)
+    with pytest.raises(VitacError, match="revision 1 of task 'whiteboard_erasing'.*train it again"):
+        evaluate(tiny_checkpoint, 1, tmp_path / "eval", progress=False)
+    assert not (tmp_path / "run").exists() and not (tmp_path / "eval" / "episodes").exists()

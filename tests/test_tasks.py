@@ -230,12 +230,32 @@ def test_failure_counts_tallies_reasons_only():
     assert failure_names("whiteboard_erasing") == ("", "excessive force", "dropped eraser", "timeout")
 
 
+def test_bulb_and_socket_yaws_stay_in_range_and_the_key_stripes_are_visual_only():
+    """Revision 2: both yaws within YAW_RANGE (the turn never wraps around), and the socket's key stripe
+    has no collision shape, so touch senses what it did before the stripes were added."""
+    import vitacbullet.tasks.lightbulb_insertion as bulb
+
+    env = VitacEnv("lightbulb_insertion", camera_hw=(16, 16), tactile_hw=(18, 24))
+    try:
+        turns = []
+        for seed in range(8):
+            _, info = env.reset(seed=seed)
+            t = env.task
+            assert abs(t.socket_yaw) <= bulb.YAW_RANGE and abs(t.plug_pose()[1]) <= bulb.YAW_RANGE + 0.02
+            turns.append(float(info["privileged"]["yaw_error"]))
+            assert env.rig.c.getCollisionShapeData(t.socket_key, -1) == ()
+        assert max(abs(x) for x in turns) <= 2 * bulb.YAW_RANGE + 0.02 and np.std(turns) > np.radians(10)
+    finally:
+        env.close()
+
+
 def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     """Episodes that end aligned made exactly the turn each needed (correlation 1); a policy that turns
     every bulb by the same angle shows no correlation, whatever its initial errors."""
     import json
 
-    from vitacbullet.analysis.bulb_yaw import circular_correlation, initial_yaw_errors, bulb_yaw, main
+    from vitacbullet.analysis.bulb_yaw import bulb_yaw, circular_correlation, initial_yaw_errors, main
+    from vitacbullet.tasks.lightbulb_insertion import LightbulbInsertion
 
     seeds = [11, 12, 13, 14]
     start = initial_yaw_errors("lightbulb_insertion", seeds)
@@ -244,7 +264,8 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     def write(name, final_deg):
         eps = [{"episode": k, "final": {"yaw_error": float(np.radians(f))}} for k, f in enumerate(final_deg)]
         p = tmp_path / name
-        p.write_text(json.dumps({"task": "lightbulb_insertion", "policy": name, "seeds": seeds, "per_episode": eps}))
+        p.write_text(json.dumps({"task": "lightbulb_insertion", "task_revision": LightbulbInsertion.revision,
+                                 "policy": name, "seeds": seeds, "per_episode": eps}))
         return p
 
     aligned, = bulb_yaw([write("aligned.json", [0.0, 1.0, -1.0, 0.5])])
@@ -256,4 +277,8 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     assert circular_correlation(a, a + 25.0) > 0.999
     (tmp_path / "wb.json").write_text(json.dumps({"task": "whiteboard_erasing", "seeds": [1], "per_episode": [{"episode": 0, "final": {}}]}))
     assert main([str(tmp_path / "wb.json")]) == 2
+    old = json.loads(write("old.json", [0.0] * 4).read_text())
+    old.pop("task_revision")  # an evaluation of the first scene: its seeds make other scenes now
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    assert main([str(tmp_path / "old.json")]) == 2
     assert main([]) == 2

@@ -6,7 +6,8 @@ yaw error it started with (bulb key against socket slot), and compares it with t
 episode ended with: the turn the policy made is their difference. A policy that sees the key and the
 slot turns by what each episode needs (circular correlation near 1, final errors near 0); one that
 cannot see them makes about the same turn every episode (correlation near 0, final errors spread as
-widely as the initial ones).
+widely as the initial ones). The scenes must come from the task revision the evaluation ran
+(``results.json``'s ``task_revision``).
 
 ``--frames OUT.png`` also draws what the cameras show of those cues: one expert episode's third and
 wrist views at a few steps, at each ``--resolutions`` size (the ``cpu`` preset's cameras are 64 px).
@@ -49,6 +50,7 @@ def initial_yaw_errors(task: str, seeds, lighting: str = "none", variation: str 
 def bulb_yaw(paths) -> list:
     from vitacbullet.algorithms.evaluation import read_results
     from vitacbullet.errors import VitacError
+    from vitacbullet.tasks import check_task_revision
 
     rows = []
     for path in paths:
@@ -57,6 +59,9 @@ def bulb_yaw(paths) -> list:
         if r["task"] != "lightbulb_insertion" or not all("yaw_error" in e.get("final", {}) for e in eps):
             raise VitacError(f"{path}: not a lightbulb_insertion evaluation with per-episode final yaw_error; "
                              "pass the results.json of a lightbulb evaluation")
+        # the initial scenes are re-created from the seeds: only the task revision that ran them will do
+        check_task_revision(r["task"], r.get("task_revision", 1), f"evaluation {path}",
+                            "analyse it at the commit that made it (git checkout; the README names it)")
         start = initial_yaw_errors(r["task"], [r["seeds"][e["episode"]] for e in eps],
                                    r.get("lighting", "none"), r.get("variation", "none"))
         final = [float(np.degrees(e["final"]["yaw_error"])) for e in eps]

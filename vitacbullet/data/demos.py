@@ -263,7 +263,8 @@ class DemoRecorder:
         succ = sum(r["success"] for r in considered)
         fails = failure_counts(r for r in considered if not r["success"])
         return {
-            "task": self.task, "episodes": len(kept), "frames": int(data.shape[0]), "seed": self.seed,
+            "task": self.task, "task_revision": task_class(self.task).revision,
+            "episodes": len(kept), "frames": int(data.shape[0]), "seed": self.seed,
             "sensor": self.env_kwargs.get("sensor") or _task_sensor(self.task),
             "resolutions": {"camera": list(self.env_kwargs.get("camera_hw", CAMERA_HW)),
                             "tactile": list(self.env_kwargs.get("tactile_hw", TACTILE_HW))},
