@@ -55,6 +55,7 @@ CLICK_STEPS = 3
 F_JAM = 6.0  # N held for JAM_STEPS control steps with the plug not in: jammed
 JAM_STEPS = 5
 F_BACKOFF = 1.5  # N, the expert lifts and searches above this when the plug makes no progress
+ALIGN_YAW_DEG = 5.0  # the plug fits the slot within this yaw error: the align_with_socket stage
 YAW_RANGE = np.radians(45)  # socket and bulb (in its stand) each start within this of yaw 0
 KEY_RGBA = (0.12, 0.1, 0.1, 1.0)  # the key stripe on the (pale) bulb's top: dark
 SOCKET_KEY_RGBA = (0.92, 0.92, 0.88, 1.0)  # the key stripe on the (dark) socket's top: pale
@@ -188,7 +189,7 @@ class LightbulbInsertion(Task):
     def evaluate(self) -> dict:
         tip, _, axis = self.plug_pose()
         local = self.in_socket(tip)
-        aligned = (np.hypot(local[0], local[1]) < 0.0015 and abs(self.yaw_error()) < np.radians(5)
+        aligned = (np.hypot(local[0], local[1]) < 0.0015 and abs(self.yaw_error()) < np.radians(ALIGN_YAW_DEG)
                    and -0.015 < self.depth() < 0.001 and axis[2] > 0.995)
         flags = {"align_with_socket": bool(aligned), "insert_light_on": self.lit}
         stages = self._latch(flags)

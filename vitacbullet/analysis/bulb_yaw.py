@@ -20,9 +20,6 @@ import argparse
 
 import numpy as np
 
-ALIGN_DEG = 5.0  # the slot's yaw tolerance (tasks/lightbulb_insertion.py: the align_with_socket stage)
-
-
 def wrap_deg(a):
     return (np.asarray(a, float) + 180.0) % 360.0 - 180.0
 
@@ -51,6 +48,7 @@ def bulb_yaw(paths) -> list:
     from vitacbullet.algorithms.evaluation import read_results
     from vitacbullet.errors import VitacError
     from vitacbullet.tasks import check_task_revision
+    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG
 
     rows = []
     for path in paths:
@@ -69,7 +67,7 @@ def bulb_yaw(paths) -> list:
         rows.append({"results": str(path), "policy": r.get("policy"), "episodes": len(eps),
                      "mean_abs_initial_deg": round(float(np.abs(start).mean()), 1),
                      "mean_abs_final_deg": round(float(np.abs(final).mean()), 1),
-                     "final_within_tolerance": int((np.abs(final) < ALIGN_DEG).sum()),
+                     "final_within_tolerance": int((np.abs(final) < ALIGN_YAW_DEG).sum()),
                      "turn_correlation": round(circular_correlation(made, needed), 3),
                      "turn_needed_deg": [round(float(x)) for x in needed],
                      "turn_made_deg": [round(float(x)) for x in made]})
