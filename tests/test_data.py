@@ -124,3 +124,36 @@ def test_sampler_history_and_missing_keys(ds):
     assert torch.equal(b["proprio"][:, 0], td["proprio"][prev])
     with pytest.raises(VitacError, match="flow/left/cumulative.*--flows"):
         ChunkSampler(td, BatchSpec([("flow", "left", "cumulative")], 2), 4, torch.Generator())
+
+
+def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
+    """The probe's verdict must follow the frames: the angle of the red square about the image centre is
+    drawn in every third-view frame (readable), the same labels shuffled across episodes are not."""
+    import numpy as np
+
+    from vitacbullet.analysis.cue_probe import cue_probe, main
+    from vitacbullet.io import read_json, write_json_atomic
+
+    src = write_synthetic_dataset(tmp_path / "src", episodes=24, steps=20, camera_hw=(24, 24), vary_length=False)
+    td = load_dataset(src)[0].to_tensordict()
+    red = (td["pixels", "third"][..., 0] > 150).float()  # (N, h, w) the square's pixels
+    yy, xx = torch.meshgrid(torch.arange(24.0), torch.arange(24.0), indexing="ij")
+    cy, cx = (red * yy).sum((1, 2)) / red.sum((1, 2)), (red * xx).sum((1, 2)) / red.sum((1, 2))
+    td.set(("privileged", "angle"), torch.atan2(cy - 11.5, cx - 11.5))
+    path = tmp_path / "probe"
+    td.memmap_(path / "data")
+    write_json_atomic(path / "meta.json", read_json(src / "meta.json"))
+    seen = cue_probe(path, "privileged/angle", ["pixels/third"], angle=True, epochs=6, early=5)
+    blind = cue_probe(path, "privileged/angle", ["pixels/third"], angle=True, epochs=6, shuffle=True, early=5)
+    assert seen["val_episodes"] == 5 and seen["circular_correlation"] > 0.8, seen
+    assert seen["mae_deg"] < 0.5 * seen["baseline_mae_deg"] and "early_mae_deg" in seen
+    # 5 held-out episodes give a wide chance range of correlation; the error is the firmer check
+    assert blind["circular_correlation"] < seen["circular_correlation"] - 0.4, blind
+    assert blind["mae_deg"] > 0.7 * blind["baseline_mae_deg"], blind
+    # wrong names are one-line errors that list what the dataset has
+    assert main([str(path), "--target", "privileged/nope", "--views", "pixels/third"]) == 2
+    with pytest.raises(VitacError, match="has no 'privileged/nope'.*privileged/angle"):
+        cue_probe(path, "privileged/nope", ["pixels/third"])
+    with pytest.raises(VitacError, match="not a scalar"):
+        cue_probe(path, "proprio", ["pixels/third"])
+    assert np.isfinite(seen["early_circular_correlation"])

@@ -93,6 +93,10 @@ def test_touch_sensitivity_sees_touch_only_where_a_policy_reads_it(tiny_demos, t
     train("vitacmotor", tiny_demos[0], run, preset="tiny", steps=2, progress=False)
     r = touch_sensitivity(run, tiny_demos[0], val_fraction=0.5)
     assert r["episodes"] == 1 and r["mean_abs_delta_joints"] > 0 and "tmc/left" in r["touch_keys"]
+    # keys may be given as paths, so tasks without a grasp stage can name a contact flag instead
+    assert touch_sensitivity(run, tiny_demos[0], "privileged/board_force", "stage/grasp_eraser", val_fraction=0.5) == r
+    with pytest.raises(VitacError, match="no privileged/nope .--grasp-stage"):
+        touch_sensitivity(run, tiny_demos[0], grasp_stage="privileged/nope", val_fraction=0.5)
     with pytest.raises(VitacError, match="reads no tactile input"):
         touch_sensitivity(tiny_checkpoint, tiny_demos[0])
 

@@ -7,6 +7,9 @@ against the chunk's own step-to-step motion) and the L1 error to the expert's ac
 and with the swapped touch. A policy that ignores touch gives Δ = 0 and equal errors.
 
     python -m vitacbullet.analysis.touch_sensitivity RUN DATA [--force-key board_force] [--grasp-stage grasp_eraser]
+
+Bare names are a privileged force and a stage; paths name any key, e.g. for pencil sharpening (no
+grasp stage): ``--force-key blade_force --grasp-stage privileged/contact_left``.
 """
 from __future__ import annotations
 
@@ -34,7 +37,13 @@ def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_st
     _, val = split_by_episode(td, val_fraction)  # the same held-out episodes as training's validation split
     if val is None:
         raise VitacError(f"{data} has too few episodes for a held-out split")
-    force, grasped, ep = val["privileged", force_key], val["stage", grasp_stage], val["episode"]
+    # bare names are privileged forces and stages; a path (privileged/contact_left) names any boolean key
+    fkey = key_tuple(force_key) if "/" in force_key else ("privileged", force_key)
+    gkey = key_tuple(grasp_stage) if "/" in grasp_stage else ("stage", grasp_stage)
+    for k, flag in ((fkey, "--force-key"), (gkey, "--grasp-stage")):
+        if k not in val.keys(include_nested=True, leaves_only=True):
+            raise VitacError(f"{data} has no {'/'.join(k)} ({flag}); see its meta.json and privileged/stage keys")
+    force, grasped, ep = val.get(fkey), val.get(gkey).bool(), val["episode"]
     delta, motion, err_real, err_swap = [], [], [], []
     for e in ep.unique().tolist():
         idx = torch.nonzero(ep == e).flatten()

@@ -1,0 +1,156 @@
+"""Is a quantity readable from the recorded camera frames at all? A probe on held-out demo episodes.
+
+When every method fails a stage, either the policies cannot learn what the frames show or the frames
+do not show it. This probe separates the two: a small CNN is trained to predict one privileged
+quantity (for example the lightbulb's ``yaw_error``, the turn still needed) from the camera frames
+alone, on the training episodes of a demo dataset, and is scored on held-out episodes (the same split
+as training's validation). If the probe reads it there, the information is in the frames and the
+failure lies with the policy or its data; if it does not, the frames lack it (resolution, view).
+
+The network is deliberately small and its settings are fixed (no search), so nothing is tuned to a
+result. ``--angle`` treats the target as an angle in radians: the probe regresses its sine and cosine
+and is scored by circular correlation and the mean absolute error in degrees; otherwise by Pearson's r
+and the mean absolute error. The baseline error is that of always predicting the training mean.
+The ``early_`` scores use only each held-out episode's first ``--early`` steps, before the expert acts
+on the quantity (the lightbulb expert turns the bulb after step 70): what a policy must read to plan.
+``--shuffle`` trains on labels permuted across training episodes, a control that must score near zero.
+
+    python -m vitacbullet.analysis.cue_probe DATA --target privileged/yaw_error --angle [--views pixels/third pixels/wrist]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import torch
+from torch import nn
+
+
+class ProbeCNN(nn.Module):
+    """Four strided convolutions and a linear head; keeps the spatial map (no global pooling) so that
+    where and at what angle a mark lies both survive to the head."""
+
+    def __init__(self, in_ch: int, hw: tuple[int, int], out: int):
+        super().__init__()
+        self.conv = nn.Sequential(
+            nn.Conv2d(in_ch, 32, 5, 2, 2), nn.ReLU(), nn.Conv2d(32, 64, 3, 2, 1), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, 2, 1), nn.ReLU(), nn.Conv2d(64, 32, 3, 1, 1), nn.ReLU())
+        with torch.no_grad():
+            n = self.conv(torch.zeros(1, in_ch, *hw)).numel()
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(n, 128), nn.ReLU(), nn.Linear(128, out))
+
+    def forward(self, x):
+        return self.head(self.conv(x))
+
+
+def _frames(td, views) -> torch.Tensor:
+    """(N, 3·len(views), h, w) uint8 (a quarter of float's memory; scaled per batch by ``_float``)."""
+    return torch.cat([td.get(v).permute(0, 3, 1, 2) for v in views], 1).contiguous()
+
+
+def _float(x: torch.Tensor) -> torch.Tensor:
+    return x.float() / 255.0
+
+
+def _scores(pred: np.ndarray, true: np.ndarray, base: np.ndarray, angle: bool) -> dict:
+    if angle:
+        from vitacbullet.analysis.bulb_yaw import circular_correlation, wrap_deg
+
+        p, t, b = np.degrees(pred), np.degrees(true), np.degrees(base)
+        return {"circular_correlation": round(circular_correlation(p, t), 3),
+                "mae_deg": round(float(np.abs(wrap_deg(p - t)).mean()), 2),
+                "baseline_mae_deg": round(float(np.abs(wrap_deg(b - t)).mean()), 2)}
+    r = float(np.corrcoef(pred, true)[0, 1]) if pred.std() > 0 and true.std() > 0 else float("nan")
+    return {"pearson_r": round(r, 3), "mae": round(float(np.abs(pred - true).mean()), 4),
+            "baseline_mae": round(float(np.abs(base - true).mean()), 4)}
+
+
+def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third", "pixels/wrist"),
+              angle: bool = False, epochs: int = 8, val_fraction: float = 0.2, shuffle: bool = False,
+              early: int = 40, seed: int = 0, progress: bool = False) -> dict:
+    from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
+    from vitacbullet.errors import VitacError
+
+    td, meta = load_dataset(data)
+    keys = {key_tuple(k) for k in td.keys(include_nested=True, leaves_only=True)}
+    tkey, vkeys = key_tuple(target), [key_tuple(v) for v in views]
+    for k, what in [(tkey, "--target")] + [(v, "--views") for v in vkeys]:
+        if k not in keys:
+            have = sorted("/".join(x) if isinstance(x, tuple) else x for x in keys)
+            raise VitacError(f"{data} has no {'/'.join(k) if isinstance(k, tuple) else k!r} ({what}); it has: {', '.join(have)}")
+    if td.get(tkey).ndim != 1:
+        raise VitacError(f"--target {target} is not a scalar per frame (shape {tuple(td.get(tkey).shape[1:])})")
+    if len({tuple(td.get(v).shape[1:3]) for v in vkeys}) != 1:
+        raise VitacError(f"--views {' '.join(views)} differ in size; probe views of one size at a time")
+    train, val = split_by_episode(td, val_fraction)
+    if val is None:
+        raise VitacError(f"{data} has one episode; the probe needs held-out episodes (record at least 2)")
+    gen = torch.Generator().manual_seed(seed)
+    torch.manual_seed(seed)
+    y_tr, y_val = train.get(tkey).double().numpy(), val.get(tkey).double().numpy()
+    if shuffle:  # permute whole episodes' labels: keeps each label's distribution, breaks its link to frames
+        ep = train["episode"].numpy()
+        uniq = np.unique(ep)
+        perm = uniq[torch.randperm(len(uniq), generator=gen).numpy()]
+        y_tr = np.concatenate([np.resize(y_tr[ep == p], (ep == e).sum()) for e, p in zip(uniq, perm)])
+    enc = (lambda y: np.stack([np.sin(y), np.cos(y)], 1)) if angle else (lambda y: y[:, None])
+    z_tr = enc(y_tr)
+    mu, sd = z_tr.mean(0), z_tr.std(0) + 1e-8
+    x_tr, x_val = _frames(train, vkeys), _frames(val, vkeys)
+    z_t = torch.from_numpy((z_tr - mu) / sd).float()
+    net = ProbeCNN(x_tr.shape[1], tuple(x_tr.shape[2:]), z_t.shape[1])
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    batch = 64
+    from tqdm import tqdm
+
+    for _ in tqdm(range(epochs), desc="cue probe", disable=not progress):
+        net.train()
+        for idx in torch.randperm(len(x_tr), generator=gen).split(batch):
+            loss = nn.functional.mse_loss(net(_float(x_tr[idx])), z_t[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    net.eval()
+    with torch.no_grad():
+        z_val = torch.cat([net(_float(x)) for x in x_val.split(256)]).double().numpy() * sd + mu
+    dec = (lambda z: np.arctan2(z[:, 0], z[:, 1])) if angle else (lambda z: z[:, 0])
+    base = np.full_like(y_val, dec(np.asarray(mu)[None])[0])
+    early_m = val["step"].numpy() < early
+    return {"data": str(data), "task": meta.get("task"), "target": target, "views": list(views),
+            "frames_hw": list(x_tr.shape[2:]), "train_frames": len(x_tr), "val_frames": len(x_val),
+            "val_episodes": int(len(torch.unique(val["episode"]))), "epochs": epochs, "shuffled_labels": shuffle,
+            **_scores(dec(z_val), y_val, base, angle),
+            "early_steps": early, **{f"early_{k}": v for k, v in
+                                     _scores(dec(z_val)[early_m], y_val[early_m], base[early_m], angle).items()}}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("data")
+    p.add_argument("--target", default="privileged/yaw_error")
+    p.add_argument("--views", nargs="+", default=["pixels/third", "pixels/wrist"])
+    p.add_argument("--angle", action="store_true", help="the target is an angle in radians")
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--val-fraction", type=float, default=0.2)
+    p.add_argument("--shuffle", action="store_true", help="control: labels permuted across training episodes")
+    p.add_argument("--early", type=int, default=40, help="also score each held-out episode's first EARLY steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="also write the scores to this JSON file")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    from vitacbullet.errors import run_script
+    from vitacbullet.io import write_json_atomic
+
+    def run():
+        r = cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction, a.shuffle,
+                      a.early, a.seed, progress=True)
+        print(json.dumps(r, indent=1))
+        if a.out:
+            write_json_atomic(a.out, r)
+
+    return run_script(run, "cue_probe")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
