@@ -157,3 +157,5 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
     with pytest.raises(VitacError, match="not a scalar"):
         cue_probe(path, "proprio", ["pixels/third"])
     assert np.isfinite(seen["early_circular_correlation"])
+    first = cue_probe(path, "privileged/angle", ["pixels/third"], angle=True, epochs=1, first_steps=3)
+    assert (first["train_frames"], first["val_frames"]) == (19 * 3, 5 * 3)

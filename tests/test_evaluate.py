@@ -171,3 +171,50 @@ def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos,
     with pytest.raises(VitacError, match="revision 1 of task 'whiteboard_erasing'.*train it again"):
         evaluate(tiny_checkpoint, 1, tmp_path / "eval", progress=False)
     assert not (tmp_path / "run").exists() and not (tmp_path / "eval" / "episodes").exists()
+
+
+def test_action_fit_scores_a_perfect_and_a_motionless_policy(tmp_path, monkeypatch):
+    """Stub policies pin down the bookkeeping: one that returns the expert's own future actions scores
+    r = 1 and no error on every moving dimension; one that holds still misses by the expert's motion."""
+    import torch
+
+    import vitacbullet.algorithms.checkpoint as ckpt
+    from vitacbullet.analysis.action_fit import action_fit
+    from vitacbullet.data.dataset import load_dataset
+    from vitacbullet.data.synthetic import write_synthetic_dataset
+    from vitacbullet.schema import action_reference_index
+
+    data = write_synthetic_dataset(tmp_path / "ds", episodes=10, steps=12, camera_hw=(8, 8), tactile_hw=(6, 8))
+    td, _ = load_dataset(data)
+    where = {(int(e), int(s)): i for i, (e, s) in enumerate(zip(td["episode"], td["step"]))}
+    end = {e: i for (e, _), i in sorted(where.items(), key=lambda x: x[1])}  # each episode's last frame
+    ref = action_reference_index(7)
+
+    class Stub(torch.nn.Module):
+        def __init__(self, perfect):
+            super().__init__()
+            self.perfect, self.config = perfect, {"obs_keys": ["proprio", "episode", "step"], "policy": "stub"}
+
+        def predict_chunk(self, obs):
+            rows = []
+            for e, s, p in zip(obs["episode"].tolist(), obs["step"].tolist(), obs["proprio"]):
+                if self.perfect:  # the expert's next 5 actions, held at the episode's end
+                    rows.append(torch.stack([td["action"][where.get((e, s + k), end[e])] for k in range(5)]))
+                else:
+                    rows.append(p[ref].expand(5, 7))
+            return torch.stack(rows)
+
+    for perfect in (True, False):
+        monkeypatch.setattr(ckpt, "load_policy", lambda _run, p=perfect: Stub(p))
+        for at_step in (None, 0):
+            r = action_fit("stub", data, at_step=at_step, val_fraction=0.3)
+            assert r["episodes"] == 3 and r["horizon"] == 5
+            moving = [d for d in r["dims"] if d["expert_mean_abs"] > 1e-4]
+            assert len(moving) >= 4
+            for d in moving:
+                if perfect:
+                    assert d["mae"] < 1e-6 and (d["frames"] < 3 or d["pearson_r"] > 0.999 or d["pearson_r"] != d["pearson_r"])
+                else:
+                    assert abs(d["mae"] - d["expert_mean_abs"]) < 1e-5
+    with pytest.raises(VitacError, match="--split"):
+        action_fit("stub", data, split="test")

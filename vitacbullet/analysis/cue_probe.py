@@ -14,13 +14,14 @@ and the mean absolute error. The baseline error is that of always predicting the
 The ``early_`` scores use only each held-out episode's first ``--early`` steps, before the expert acts
 on the quantity (the lightbulb expert turns the bulb after step 70): what a policy must read to plan.
 ``--shuffle`` trains on labels permuted across training episodes, a control that must score near zero.
+``--first-steps K`` keeps each episode's first K steps only: before the arm has moved, so the probe
+sees one scene per episode, as a policy does at the moment it must decide from the first frames.
 
     python -m vitacbullet.analysis.cue_probe DATA --target privileged/yaw_error --angle [--views pixels/third pixels/wrist]
 """
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
 import torch
@@ -68,7 +69,7 @@ def _scores(pred: np.ndarray, true: np.ndarray, base: np.ndarray, angle: bool) -
 
 def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third", "pixels/wrist"),
               angle: bool = False, epochs: int = 8, val_fraction: float = 0.2, shuffle: bool = False,
-              early: int = 40, seed: int = 0, progress: bool = False) -> dict:
+              early: int = 40, first_steps: int | None = None, seed: int = 0, progress: bool = False) -> dict:
     from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
     from vitacbullet.errors import VitacError
 
@@ -86,6 +87,8 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     train, val = split_by_episode(td, val_fraction)
     if val is None:
         raise VitacError(f"{data} has one episode; the probe needs held-out episodes (record at least 2)")
+    if first_steps is not None:  # only each episode's first steps: as many distinct scenes as episodes
+        train, val = (x[torch.nonzero(x["step"] < first_steps).flatten()] for x in (train, val))
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     y_tr, y_val = train.get(tkey).double().numpy(), val.get(tkey).double().numpy()
@@ -120,6 +123,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     return {"data": str(data), "task": meta.get("task"), "target": target, "views": list(views),
             "frames_hw": list(x_tr.shape[2:]), "train_frames": len(x_tr), "val_frames": len(x_val),
             "val_episodes": int(len(torch.unique(val["episode"]))), "epochs": epochs, "shuffled_labels": shuffle,
+            "first_steps": first_steps,
             **_scores(dec(z_val), y_val, base, angle),
             "early_steps": early, **{f"early_{k}": v for k, v in
                                      _scores(dec(z_val)[early_m], y_val[early_m], base[early_m], angle).items()}}
@@ -135,21 +139,18 @@ def main(argv=None) -> int:
     p.add_argument("--val-fraction", type=float, default=0.2)
     p.add_argument("--shuffle", action="store_true", help="control: labels permuted across training episodes")
     p.add_argument("--early", type=int, default=40, help="also score each held-out episode's first EARLY steps")
+    p.add_argument("--first-steps", type=int, default=None,
+                   help="train and score on each episode's first K steps only (one scene per episode)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="also write the scores to this JSON file")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
+    from vitacbullet.analysis import print_json
     from vitacbullet.errors import run_script
-    from vitacbullet.io import write_json_atomic
 
-    def run():
-        r = cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction, a.shuffle,
-                      a.early, a.seed, progress=True)
-        print(json.dumps(r, indent=1))
-        if a.out:
-            write_json_atomic(a.out, r)
-
-    return run_script(run, "cue_probe")
+    probe = lambda: cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction,  # noqa: E731
+                              a.shuffle, a.early, a.first_steps, a.seed, progress=True)
+    return run_script(lambda: print_json(probe(), a.out), "cue_probe")
 
 
 if __name__ == "__main__":
