@@ -14,11 +14,13 @@ for the `cpu` preset's 64 px cameras. What vision lacks, and touch gives: the bu
 the plug under it is hidden by the fingers and the bulb, so whether a 5-degree fit was met shows
 only as the force (the gel's normal and shear) rising with or without progress. The expert reads the
 in-hand yaw with a few degrees of error (a visual estimate) and, when the force rises without
-progress, searches in yaw and position.
+progress, searches in yaw and position. It grasps at the nominal yaw and turns only after the lift, so
+that nothing before the turn (the wrist angle, the wrist view's own rotation) tells its size.
 
 Session 12 (README) found the first version, with both yaws drawn over the full circle and one-pixel
 cues (a 4 x 6 mm mark, a dark slot in a dark square block), unlearnable: no policy turned the bulb by
-what an episode needed.
+what an episode needed. Session 13 found the second version's expert deciding the whole turn at the
+first step (grasping at half of it), which left too few distinct frames to learn that decision from.
 """
 from __future__ import annotations
 
@@ -67,7 +69,9 @@ class LightbulbInsertion(Task):
     stages = ("align_with_socket", "insert_light_on", "whole_task")
     failures = ("jammed", "dropped bulb")
     max_steps = 400
-    revision = 2  # 2: yaws within YAW_RANGE, key stripes on bulb and socket (session 12)
+    # 2: yaws within YAW_RANGE, key stripes on bulb and socket (session 12)
+    # 3: the expert grasps at the nominal yaw and makes the whole turn after the lift (session 13)
+    revision = 3
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -231,8 +235,8 @@ def _wrap(a: float) -> float:
 
 
 class _BulbExpert:
-    """Grasp the bulb at a yaw that halves the turn still to make, lift, carry it over the socket while
-    turning, hold it upright, then lower the plug with force feedback: on a force rise without progress,
+    """Grasp the bulb at the nominal yaw whatever the turn, lift, carry it over the socket while turning,
+    hold it upright, then lower the plug with force feedback: on a force rise without progress,
     lift a little and try the next yaw/position of a search; once in, push until the light comes on."""
 
     def __init__(self, task: LightbulbInsertion, rng):
@@ -247,9 +251,11 @@ class _BulbExpert:
 
     def _plan(self):
         t, m, rng = self.t, self.mover, self.rng
-        _, bulb_yaw, _ = t.plug_pose()
-        turn = _wrap(t.socket_yaw - bulb_yaw)
-        yaw = -turn / 2 + rng.normal(0, 0.1)
+        # Revision 2 grasped at -turn/2, so the whole turn was decided at step 0 and from then on the
+        # wrist angle (proprio) and the wrist view's own rotation gave the rest of it away: policies
+        # learned to continue the turn but could not learn to start it from 48 first frames (session 13,
+        # README). Grasping at the nominal yaw keeps the decision visual until the turn after the lift.
+        yaw = rng.normal(0, 0.1)
         bpos = np.array(t.rig.c.getBasePositionAndOrientation(t.bulb)[0])
         grasp = bpos + np.array([0, 0, rng.uniform(-0.004, 0.006)])
         yield from m.go(grasp + np.array([0, 0, 0.07]), yaw, 0.06)
