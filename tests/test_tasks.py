@@ -282,3 +282,34 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps(old))
     assert main([str(tmp_path / "old.json")]) == 2
     assert main([]) == 2
+
+
+def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_checkpoint, tmp_path):
+    """--trace must re-run exactly the episodes `vitacbullet eval` ran (same seeds, same policy noise):
+    its steps and final yaw errors equal the evaluation's. The policy is a two-step one trained on the
+    tiny demos relabelled as lightbulb data (the observation layout is the same), enough to drive it."""
+    import shutil
+
+    from vitacbullet.algorithms.evaluation import evaluate
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.analysis.bulb_yaw import wrist_trace
+    from vitacbullet.errors import VitacError
+    from vitacbullet.io import read_json, write_json_atomic
+    from vitacbullet.tasks.lightbulb_insertion import LightbulbInsertion
+
+    data = tmp_path / "bulb_demos"
+    shutil.copytree(tiny_demos[0], data)
+    meta = read_json(data / "meta.json")
+    meta.update(task="lightbulb_insertion", task_revision=LightbulbInsertion.revision)
+    write_json_atomic(data / "meta.json", meta)
+    run = tmp_path / "dp"
+    train("dp", data, run, preset="tiny", steps=2, progress=False)  # DP: its noise is seeded per episode
+    ev = evaluate(run, 3, tmp_path / "eval", max_steps=12, progress=False)
+    tr = wrist_trace(run, 3, every=4, max_steps=12)
+    # episode 1 drops the bulb at step 3 (this policy is untrained): the replay must end it there too
+    assert [e["steps"] for e in tr["per_episode"]] == [e["steps"] for e in ev["per_episode"]] == [12, 3, 12]
+    for t, e in zip(tr["per_episode"], ev["per_episode"]):
+        assert t["final_yaw_error_deg"] == pytest.approx(np.degrees(e["final"]["yaw_error"]), abs=0.06)
+        assert len(t["wrist_deg_every_4"]) == -(-t["steps"] // 4) and t["wrist_deg_every_4"][0] == 0
+    with pytest.raises(VitacError, match="needs a lightbulb_insertion checkpoint"):
+        wrist_trace(tiny_checkpoint, 1)  # a whiteboard checkpoint

@@ -12,7 +12,14 @@ widely as the initial ones). The scenes must come from the task revision the eva
 ``--frames OUT.png`` also draws what the cameras show of those cues: one expert episode's third and
 wrist views at a few steps, at each ``--resolutions`` size (the ``cpu`` preset's cameras are 64 px).
 
+``--trace RUN --episodes N`` re-runs a checkpoint's first N evaluation episodes (the same seeds and
+policy noise as ``vitacbullet eval``, nominal conditions) and records the wrist joint: how far the
+policy turned the wrist in each episode against the turn needed. Unlike the bulb's final yaw, this
+is the policy's own decision, free of the bulb slipping in the grasp; a policy blind to the cues
+makes the same wrist turn every episode (a small spread across episodes).
+
     python -m vitacbullet.analysis.bulb_yaw RESULTS.json [...] [--frames OUT.png --seed S --steps 40 120]
+    python -m vitacbullet.analysis.bulb_yaw --trace RUN --episodes 6
 """
 from __future__ import annotations
 
@@ -74,6 +81,62 @@ def bulb_yaw(paths) -> list:
     return rows
 
 
+WRIST_JOINT = 5  # the last arm joint turns the tool about its axis: the bulb's yaw while held
+
+
+def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int | None = None) -> dict:
+    """Closed-loop wrist turns of a lightbulb checkpoint over its first ``episodes`` evaluation episodes."""
+    import functools
+
+    import torch
+
+    from vitacbullet.algorithms.checkpoint import load_policy
+    from vitacbullet.algorithms.evaluation import EVAL_BASE, _batched_env, env_kwargs_for, make_eval_env
+    from vitacbullet.envs.torchrl_env import episode_seed
+    from vitacbullet.errors import VitacError
+    from vitacbullet.tasks import check_task_revision
+
+    policy = load_policy(checkpoint)
+    cfg = policy.config
+    if cfg.get("task") != "lightbulb_insertion":
+        raise VitacError(f"{checkpoint} was trained on {cfg.get('task')!r}; --trace needs a lightbulb_insertion checkpoint")
+    check_task_revision(cfg["task"], cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
+                        "trace it at the commit that trained it")
+    torch.set_num_threads(1)
+    kw = env_kwargs_for(cfg)
+    if max_steps:
+        kw["max_steps"] = max_steps
+    env = _batched_env([functools.partial(make_eval_env, cfg["task"], {"seed": EVAL_BASE, "first": 0, "stride": 1,
+                                                                        "skip": []}, kw, False)])
+    rows, wrist, yaw = [], [], []
+    try:
+        td = env.reset()
+        policy.reset(seeds=[episode_seed(EVAL_BASE, int(td["privileged", "attempt"][0]))])
+        while len(rows) < episodes:
+            wrist.append(float(td["proprio"][0, WRIST_JOINT]))
+            yaw.append(float(td["privileged", "yaw_error"][0]))
+            with torch.no_grad():
+                td = policy.act(td)
+            td, nxt = env.step_and_maybe_reset(td)
+            if bool(td["next", "done"][0]):
+                w = np.degrees(np.array(wrist) - wrist[0])
+                rows.append({"episode": len(rows), "steps": len(w), "turn_needed_deg": round(-float(np.degrees(yaw[0])), 1),
+                             "wrist_turn_deg": round(float(w[-1]), 1),
+                             "final_yaw_error_deg": round(float(np.degrees(float(td["next", "privileged", "yaw_error"][0]))), 1),
+                             f"wrist_deg_every_{every}": [round(float(x)) for x in w[::every]]})
+                wrist, yaw = [], []
+                policy.reset([0], seeds=[episode_seed(EVAL_BASE, int(nxt["privileged", "attempt"][0]))])
+            td = nxt
+    finally:
+        env.close(raise_if_closed=False)
+    need = np.array([r["turn_needed_deg"] for r in rows])
+    made = np.array([r["wrist_turn_deg"] for r in rows])
+    return {"checkpoint": str(checkpoint), "policy": cfg.get("policy"), "episodes": len(rows),
+            "wrist_turn_correlation": round(circular_correlation(made, need), 3),
+            "wrist_turn_spread_deg": round(float(made.std()), 1), "turn_needed_spread_deg": round(float(need.std()), 1),
+            "per_episode": rows}
+
+
 def cue_frames(out, seed: int = 0, steps=(40, 120), resolutions=(64, 224)) -> str:
     """One expert episode's third and wrist views at ``steps``, one row pair per resolution."""
     import matplotlib
@@ -117,16 +180,23 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0, help="the expert episode of --frames")
     p.add_argument("--steps", type=int, nargs="+", default=[40, 120])
     p.add_argument("--resolutions", type=int, nargs="+", default=[64, 224])
+    p.add_argument("--trace", default=None, metavar="RUN", help="re-run this checkpoint and record its wrist turns")
+    p.add_argument("--episodes", type=int, default=6, help="episodes of --trace")
+    p.add_argument("--out", default=None, help="write the --trace result to this JSON file")
     a = p.parse_args(argv)
     from vitacbullet.errors import VitacError, run_script
 
     def report():
-        if not a.results and not a.frames:
-            raise VitacError("nothing to do: pass lightbulb results.json files and/or --frames OUT.png")
+        if not a.results and not a.frames and not a.trace:
+            raise VitacError("nothing to do: pass lightbulb results.json files, --frames OUT.png and/or --trace RUN")
         for row in bulb_yaw(a.results):
             print(row)
         if a.frames:
             print("wrote", cue_frames(a.frames, a.seed, tuple(a.steps), tuple(a.resolutions)))
+        if a.trace:
+            from vitacbullet.analysis import print_json
+
+            print_json(wrist_trace(a.trace, a.episodes), a.out)
 
     return run_script(report, "bulb_yaw")
 
