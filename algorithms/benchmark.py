@@ -5,9 +5,17 @@ A *cell* is one unit of work with its own output folder: ``demos/<task>``, ``run
 time); ``--resume`` skips finished cells and resumes unfinished ones through their own ``--resume``
 (demos, training and evaluation each keep their finished work), so a killed benchmark loses at most
 the work in flight. Tables are rebuilt from the cell files at the end of every run.
+
+``jobs`` > 1 runs that many training and evaluation cells at once, each in its own process on
+``cores // jobs`` torch threads with ``workers // jobs`` env processes (demos are recorded first, in
+this process, with all ``workers``). Why: on a 2-core machine neither gains from its own parallelism
+(a 2-thread training step is ~1.2x faster than a 1-thread one; a 2-worker ``ParallelEnv`` evaluation is
+no faster than one env in-process, as torchrl's parent spin-waits on its workers and takes a core), so
+two cells side by side do about twice the work (README, session 14).
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -85,8 +93,16 @@ def plan(tasks=None, methods=None, tables=None) -> dict:
 class Benchmark:
     def __init__(self, out, preset: str = "cpu", episodes: int = 15, tasks=None, methods=None, tables=None,
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
-                 progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None):
+                 progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
+                 jobs: int = 1):
         check_choice("preset", preset, DEMO_SETTINGS)
+        if int(jobs) < 1 or int(workers) < 1:
+            raise VitacError("--jobs and --workers must be at least 1")
+        # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
+        # and before session 14 a training that followed an evaluation in the same process (the
+        # quickstart's second method) ran on the one thread that the evaluation had set
+        self.jobs, self.threads = int(jobs), max(1, usable_cores() // int(jobs))
+        self.position = None  # this process's progress-bar line (a parallel job sets its own)
         self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps
         self.workers, self.seed, self.progress, self.max_steps = workers, seed, progress, max_steps
         self.demo_episodes = demo_episodes
@@ -144,10 +160,12 @@ class Benchmark:
         path = self.out / "runs" / task / method
 
         def run(p):
+            import torch
+
+            torch.set_num_threads(self.threads)
             s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
-                      options=dict(options),
-                      seed=self.seed, progress=self.progress)
-            return {k: s[k] for k in ("steps_done", "val") if k in s}
+                      options=dict(options), seed=self.seed, progress=self.progress, position=self.position)
+            return {**{k: s[k] for k in ("steps_done", "val") if k in s}, "threads": self.threads}
 
         self._cell(path, run)
         return path
@@ -160,8 +178,8 @@ class Benchmark:
 
         def run(p):
             r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
-                         workers=self.workers, seed=self.seed, resume=True, progress=self.progress,
-                         max_steps=self.max_steps)
+                         workers=max(1, self.workers // self.jobs), seed=self.seed, resume=True,
+                         progress=self.progress, max_steps=self.max_steps, position=self.position)
             return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
 
         return self._cell(path, run)
@@ -171,12 +189,14 @@ class Benchmark:
         """Run every cell not finished yet, then write the tables; ``report_only``: tables from the
         finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
         t0 = time.time()
-        done = set()
-        for cells in self.cells.values():
+        cells = list(dict.fromkeys(c for cs in self.cells.values() for c in cs))  # unique, in plan order
+        if report_only:
+            pass
+        elif self.jobs == 1:
             for cell in cells:
-                if cell not in done and not report_only:
-                    self.evaluate(*cell)
-                    done.add(cell)
+                self.evaluate(*cell)
+        else:
+            self._run_parallel(cells)
         report = self.report()
         report["wall_seconds_this_run"] = round(time.time() - t0, 1)
         write_json_atomic(self.out / "benchmark.json", report)
@@ -184,6 +204,45 @@ class Benchmark:
 
         write_report(self.out, report)
         return report
+
+    def _cell_done(self, kind: str, key: tuple) -> bool:
+        sub = ("runs", *key) if kind == "train" else ("evals", *key[:2], f"{key[2]}-{key[3]}")
+        return (self.out.joinpath(*sub) / "cell.json").exists()
+
+    def _run_parallel(self, cells: list) -> None:
+        """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process; an
+        evaluation starts once its training cell is finished. A job's error stops the run (the
+        running jobs finish their cells first)."""
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        for task, method, *_ in cells:  # all demos first, here, with every worker
+            self.demos(task, flows=METHODS[method][1].get("tactile_repr") == "cumulative")
+        pending = [c for c in cells if not self._cell_done("eval", c)]
+        running = {}  # future -> (kind, key, progress-bar line)
+        with cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"),
+                                    initializer=_die_with_parent) as pool:
+            try:
+                while pending or running:
+                    busy = {(kind, key) for kind, key, _ in running.values()}
+                    for cell in list(pending):
+                        if len(running) >= self.jobs:
+                            break
+                        job = ("eval", cell) if self._cell_done("train", cell[:2]) else ("train", cell[:2])
+                        if job in busy or ("train", cell[:2]) in busy:
+                            continue  # that training is running: its evaluations wait for it
+                        if job[0] == "eval":
+                            pending.remove(cell)
+                        line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
+                        running[pool.submit(_job, self, *job, line)] = (*job, line)
+                        busy.add(job)
+                    finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                    for f in finished:
+                        running.pop(f)
+                        f.result()  # a job's VitacError (or crash) reaches the user from here
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
 
     def report(self) -> dict:
         rep = {"preset": self.preset, "episodes_per_cell": self.episodes}
@@ -212,3 +271,31 @@ class Benchmark:
         rep["demos"] = demos
         rep["cell_seconds_total"] = round(cell_seconds, 1)
         return rep
+
+
+# ---------------------------------------------------------------- parallel jobs
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _die_with_parent() -> None:
+    """A job process ends when the benchmark's process does (killed or not), so that a ``--resume``
+    never races an orphan still writing into the same cell (Linux; elsewhere a no-op)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _job(bench: "Benchmark", kind: str, key: tuple, line: int) -> None:
+    bench.position = line
+    if kind == "train":
+        bench.train(*key)
+    else:
+        bench.evaluate(*key)

@@ -77,7 +77,7 @@ def summarize(episodes: list, stages: tuple) -> dict:
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
-             n_action_steps: int | None = None) -> dict:
+             n_action_steps: int | None = None, position: int | None = None) -> dict:
     from tqdm import tqdm
 
     from vitacbullet.algorithms.checkpoint import load_policy
@@ -138,7 +138,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         env = _batched_env(fns)
         try:
             policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
-            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base)
+            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base,
+                     position)
         finally:
             env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     results = [done[k] for k in sorted(done) if k < episodes]
@@ -167,7 +168,8 @@ def _scalar_privileged(priv) -> dict:
     return {k: round(float(v), 4) for k, v in priv.items() if v.numel() == 1 and k != "attempt"}
 
 
-def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base):
+def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base,
+             position=None):
     """Run episodes until every one in ``todo`` is written; ``base`` seeds each episode's policy noise."""
     from vitacbullet.envs.torchrl_env import episode_seed
 
@@ -176,7 +178,8 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
     from vitacbullet.episode_frames import compose_frame
     from vitacbullet.video import write_mp4
 
-    bar = tqdm(total=len(todo), desc=f"eval {policy.config['policy']}", unit="ep", disable=not progress)
+    bar = tqdm(total=len(todo), desc=f"eval {policy.config['policy']}", unit="ep", disable=not progress,
+               position=position)
     remaining = set(todo)
     td = env.reset()
     policy.reset(seeds=[episode_seed(base, k) for k in td["privileged", "attempt"].tolist()])

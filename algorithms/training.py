@@ -85,8 +85,10 @@ def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) ->
 
 def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
           options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
-          stop_after: int | None = None, val_fraction: float = 0.1) -> dict:
+          stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None) -> dict:
     """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
+
+    ``position``: the progress bar's line (the benchmark's parallel jobs each draw on their own).
 
     ``stop_after``: stop (with a checkpoint) after this many total steps, as if the job were killed
     there; a later ``resume=True`` call finishes the run (used by the bit-exact resume test).
@@ -174,7 +176,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     logger = _make_logger(out)
     end = total if stop_after is None else min(total, int(stop_after))
     bar = tqdm(range(start, end), initial=start, total=end, desc=f"train {policy}", disable=not progress,
-               dynamic_ncols=True)
+               dynamic_ncols=True, position=position)
     hook = getattr(model, "on_step_end", None)
     model.train()
     last, t0, val = {}, time.perf_counter(), None

@@ -2,6 +2,7 @@
 import json
 
 import pytest
+import torch
 
 from vitacbullet.algorithms.benchmark import Benchmark, plan
 from vitacbullet.errors import VitacError
@@ -68,3 +69,34 @@ def test_cumulative_cells_get_their_own_flow_demos(tmp_path):
     assert ("flow", "left", "cumulative") in flows.keys(include_nested=True)
     assert ("flow", "left", "cumulative") not in plain.keys(include_nested=True)
     assert torch.equal(plain["action"], flows["action"])
+
+
+def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
+    """``jobs=2`` runs cells in spawned processes; with the same torch thread count per training (the
+    count changes numerics, so it is fixed per cell), every checkpoint and evaluation episode equals a
+    one-job run's, each evaluation follows its own training, and the cells record their threads."""
+    import vitacbullet.algorithms.benchmark as bm
+    from vitacbullet.algorithms.checkpoint import load_weights, resolve_checkpoint
+
+    kw = dict(preset="tiny", episodes=2, tasks=["whiteboard_erasing"], methods=["act", "tactile_act"],
+              demo_episodes=1, tables=["table1"], steps=3, max_steps=4, progress=False, workers=1)
+    monkeypatch.setattr(bm, "usable_cores", lambda: 1)  # one job -> 1 thread
+    bm.Benchmark(tmp_path / "seq", **kw).run()
+    monkeypatch.setattr(bm, "usable_cores", lambda: 2)  # two jobs -> 1 thread each
+    rep = bm.Benchmark(tmp_path / "par", jobs=2, **kw).run()
+    assert [r["method"] for r in rep["table1"]] == ["act", "tactile_act"]
+    for m in ("act", "tactile_act"):
+        runs = [tmp_path / d / "runs" / "whiteboard_erasing" / m for d in ("seq", "par")]
+        a, b = (load_weights(resolve_checkpoint(r)) for r in runs)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+        assert json.loads((runs[1] / "cell.json").read_text())["result"]["threads"] == 1
+        evals = [tmp_path / d / "evals" / "whiteboard_erasing" / m / "none-none" / "results.json" for d in ("seq", "par")]
+        ea, eb = (json.loads(f.read_text())["per_episode"] for f in evals)
+        assert ea == eb and len(ea) == 2
+        # the evaluation started after its training had finished
+        assert evals[1].parent.joinpath("settings.json").stat().st_mtime >= runs[1].joinpath("cell.json").stat().st_mtime
+
+
+def test_jobs_must_be_positive(tmp_path):
+    with pytest.raises(VitacError, match="--jobs"):
+        Benchmark(tmp_path, preset="tiny", jobs=0)

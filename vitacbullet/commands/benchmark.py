@@ -16,7 +16,10 @@ def add_arguments(p):
     p.add_argument("--steps", type=int, default=None, help="training steps per method (default: the preset's)")
     p.add_argument("--demo-episodes", type=int, default=None, help="demos per task (default: the paper's counts)")
     p.add_argument("--max-steps", type=int, default=None, help="evaluation episode length limit")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="training/evaluation cells run at once, each in its own process on cores/jobs threads "
+                        "(2 on a 2-core machine: about twice the throughput; README)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--report-only", action="store_true",
@@ -29,7 +32,7 @@ def run(args) -> int:
 
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
-                  seed=args.seed,
+                  seed=args.seed, jobs=args.jobs,
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps)
     b.run(report_only=args.report_only)
     print((args.out / "benchmark.md").read_text())

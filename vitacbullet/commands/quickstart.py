@@ -16,7 +16,9 @@ def add_arguments(p):
     p.add_argument("--demos", type=int, default=8, help="expert demonstrations to record")
     p.add_argument("--steps", type=int, default=1000, help="training steps per policy")
     p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="env processes for the demos")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="cells run side by side: both trainings, then each evaluation as its training ends (cores/jobs threads each)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart in --out")
     p.add_argument("--no-progress", action="store_true")
 
@@ -29,7 +31,7 @@ def run(args) -> int:
     t = time.time()
     b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],
                   methods=["act", "vitacmotor"], tables=["table1"], resume=args.resume, steps=args.steps,
-                  workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress)
+                  workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress, jobs=args.jobs)
     b.run()
     print()
     print((args.out / "benchmark.md").read_text())
