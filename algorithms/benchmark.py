@@ -99,8 +99,8 @@ class Benchmark:
         if int(jobs) < 1 or int(workers) < 1:
             raise VitacError("--jobs and --workers must be at least 1")
         # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
-        # and before session 14 a training that followed an evaluation in the same process (the
-        # quickstart's second method) ran on the one thread that the evaluation had set
+        # and before session 14 a training ran on whatever the cell before it had left (evaluation sets
+        # 1; torchrl's ParallelEnv adds its worker count back when it closes, up to the start value)
         self.jobs, self.threads = int(jobs), max(1, usable_cores() // int(jobs))
         self.position = None  # this process's progress-bar line (a parallel job sets its own)
         self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps

@@ -2,6 +2,6 @@
 
 Each module listed in ``SUITES`` defines ``run(quick: bool) -> dict`` returning flat or nested
 metrics (e.g. ``{"tactile_fps": {"dense": 310.0}}``). Everything runs on one thread so that
-numbers compare across machines; report ratios measured within one run where possible.
+numbers compare across machines (``evaluation`` compares one process with two); report ratios measured within one run where possible.
 """
-SUITES = ("tactile", "env", "tmc", "policies", "demos")
+SUITES = ("tactile", "env", "tmc", "policies", "demos", "evaluation")
