@@ -77,9 +77,14 @@ def summarize(episodes: list, stages: tuple) -> dict:
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
-             n_action_steps: int | None = None, position: int | None = None) -> dict:
+             n_action_steps: int | None = None, position: int | None = None, observe=None) -> dict:
     from tqdm import tqdm
 
+    """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
+
+    ``observe(k, row)``: called with episode k's observation row before every action, for analyses
+    that record what a policy did step by step (``bulb_yaw --trace``).
+    """
     from vitacbullet.algorithms.checkpoint import load_policy
     from vitacbullet.envs.torchrl_env import episode_seed
     from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
@@ -139,7 +144,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         try:
             policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
             _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base,
-                     position)
+                     position, observe)
         finally:
             env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     results = [done[k] for k in sorted(done) if k < episodes]
@@ -169,7 +174,7 @@ def _scalar_privileged(priv) -> dict:
 
 
 def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base,
-             position=None):
+             position=None, observe=None):
     """Run episodes until every one in ``todo`` is written; ``base`` seeds each episode's policy noise."""
     from vitacbullet.envs.torchrl_env import episode_seed
 
@@ -191,6 +196,8 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
             for i, k in enumerate(attempts):
                 if k < video and k in remaining:
                     frames[i].append(compose_frame(td[i], caption=f"episode {k}  step {int(steps[i])}"))
+                if observe is not None and k in remaining:
+                    observe(k, td[i])
             with torch.no_grad():
                 td = policy.act(td)
             td, td_next = env.step_and_maybe_reset(td)

@@ -26,20 +26,10 @@ import torch
 
 def action_fit(checkpoint, data, frames_per_episode: int = 40, val_fraction: float = 0.1,
                min_move: float = 0.0, at_step: int | None = None, split: str = "val") -> dict:
-    from vitacbullet.algorithms.checkpoint import load_policy
-    from vitacbullet.data.dataset import add_first_frames, key_tuple, load_dataset, split_by_episode
-    from vitacbullet.errors import VitacError
+    from vitacbullet.analysis import held_out_frames, policy_inputs
     from vitacbullet.schema import action_reference_index
 
-    policy = load_policy(checkpoint).eval()
-    keys = [key_tuple(k) for k in policy.config["obs_keys"]]
-    if split not in ("val", "train"):
-        raise VitacError(f"--split {split!r}: choose val (held-out episodes) or train")
-    td, _ = load_dataset(data)
-    train, val = split_by_episode(td, val_fraction)  # the same held-out episodes as training's validation split
-    if val is None:
-        raise VitacError(f"{data} has too few episodes for a held-out split")
-    val = train if split == "train" else val  # train: how well it fits what it saw, for comparison
+    policy, keys, val = held_out_frames(checkpoint, data, val_fraction, split)  # split=train: for comparison
     ref = action_reference_index(int(val["action"].shape[-1]))
     ep = val["episode"]
     pred, true = [], []
@@ -51,10 +41,8 @@ def action_fit(checkpoint, data, frames_per_episode: int = 40, val_fraction: flo
             sel = idx[at_step:at_step + 1]
         else:
             sel = idx[torch.linspace(0, len(idx) - 1, min(frames_per_episode, len(idx))).long()]
-        obs = val[sel].select(*keys).to_tensordict()
-        add_first_frames(obs, val, sel, [key_tuple(k) for k in policy.config.get("ref_keys", [])])
         with torch.no_grad():
-            chunk = policy.predict_chunk(obs)  # (n, K, A) in env units
+            chunk = policy.predict_chunk(policy_inputs(policy, keys, val, sel))  # (n, K, A) in env units
         # the chunk's horizon, cut at the episode's end: the expert's action at the same step
         last = torch.clamp(sel + chunk.shape[1] - 1, max=int(idx[-1]))
         now = val["proprio"][sel][:, ref]

@@ -85,53 +85,37 @@ WRIST_JOINT = 5  # the last arm joint turns the tool about its axis: the bulb's 
 
 
 def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int | None = None) -> dict:
-    """Closed-loop wrist turns of a lightbulb checkpoint over its first ``episodes`` evaluation episodes."""
-    import functools
-
-    import torch
+    """Closed-loop wrist turns of a lightbulb checkpoint over its first ``episodes`` evaluation episodes:
+    ``evaluate`` itself (same seeds, policy noise and checks), with a hook that records the wrist."""
+    import tempfile
+    from collections import defaultdict
 
     from vitacbullet.algorithms.checkpoint import load_policy
-    from vitacbullet.algorithms.evaluation import EVAL_BASE, _batched_env, env_kwargs_for, make_eval_env
-    from vitacbullet.envs.torchrl_env import episode_seed
+    from vitacbullet.algorithms.evaluation import evaluate
     from vitacbullet.errors import VitacError
-    from vitacbullet.tasks import check_task_revision
 
-    policy = load_policy(checkpoint)
-    cfg = policy.config
-    if cfg.get("task") != "lightbulb_insertion":
-        raise VitacError(f"{checkpoint} was trained on {cfg.get('task')!r}; --trace needs a lightbulb_insertion checkpoint")
-    check_task_revision(cfg["task"], cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
-                        "trace it at the commit that trained it")
-    torch.set_num_threads(1)
-    kw = env_kwargs_for(cfg)
-    if max_steps:
-        kw["max_steps"] = max_steps
-    env = _batched_env([functools.partial(make_eval_env, cfg["task"], {"seed": EVAL_BASE, "first": 0, "stride": 1,
-                                                                        "skip": []}, kw, False)])
-    rows, wrist, yaw = [], [], []
-    try:
-        td = env.reset()
-        policy.reset(seeds=[episode_seed(EVAL_BASE, int(td["privileged", "attempt"][0]))])
-        while len(rows) < episodes:
-            wrist.append(float(td["proprio"][0, WRIST_JOINT]))
-            yaw.append(float(td["privileged", "yaw_error"][0]))
-            with torch.no_grad():
-                td = policy.act(td)
-            td, nxt = env.step_and_maybe_reset(td)
-            if bool(td["next", "done"][0]):
-                w = np.degrees(np.array(wrist) - wrist[0])
-                rows.append({"episode": len(rows), "steps": len(w), "turn_needed_deg": round(-float(np.degrees(yaw[0])), 1),
-                             "wrist_turn_deg": round(float(w[-1]), 1),
-                             "final_yaw_error_deg": round(float(np.degrees(float(td["next", "privileged", "yaw_error"][0]))), 1),
-                             f"wrist_deg_every_{every}": [round(float(x)) for x in w[::every]]})
-                wrist, yaw = [], []
-                policy.reset([0], seeds=[episode_seed(EVAL_BASE, int(nxt["privileged", "attempt"][0]))])
-            td = nxt
-    finally:
-        env.close(raise_if_closed=False)
+    task = load_policy(checkpoint).config.get("task")
+    if task != "lightbulb_insertion":
+        raise VitacError(f"{checkpoint} was trained on {task!r}; --trace needs a lightbulb_insertion checkpoint")
+    wrist, yaw0 = defaultdict(list), {}
+
+    def observe(k, row):
+        wrist[k].append(float(row["proprio"][WRIST_JOINT]))
+        yaw0.setdefault(k, float(row["privileged", "yaw_error"]))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe)
+    rows = []
+    for e in r["per_episode"]:
+        k = e["episode"]
+        w = np.degrees(np.array(wrist[k]) - wrist[k][0])
+        rows.append({"episode": k, "steps": len(w), "turn_needed_deg": round(-float(np.degrees(yaw0[k])), 1),
+                     "wrist_turn_deg": round(float(w[-1]), 1),
+                     "final_yaw_error_deg": round(float(np.degrees(e["final"]["yaw_error"])), 1),
+                     f"wrist_deg_every_{every}": [round(float(x)) for x in w[::every]]})
     need = np.array([r["turn_needed_deg"] for r in rows])
     made = np.array([r["wrist_turn_deg"] for r in rows])
-    return {"checkpoint": str(checkpoint), "policy": cfg.get("policy"), "episodes": len(rows),
+    return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
             "wrist_turn_correlation": round(circular_correlation(made, need), 3),
             "wrist_turn_spread_deg": round(float(made.std()), 1), "turn_needed_spread_deg": round(float(need.std()), 1),
             "per_episode": rows}

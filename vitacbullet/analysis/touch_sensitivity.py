@@ -24,19 +24,14 @@ TOUCH_GROUPS = ("tactile", "tmc", "flow")
 
 def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_stage: str = "grasp_eraser",
                       frames_per_episode: int = 8, val_fraction: float = 0.1) -> dict:
-    from vitacbullet.algorithms.checkpoint import load_policy
-    from vitacbullet.data.dataset import add_first_frames, key_tuple, load_dataset, split_by_episode
+    from vitacbullet.analysis import held_out_frames, policy_inputs
+    from vitacbullet.data.dataset import key_tuple
     from vitacbullet.errors import VitacError
 
-    policy = load_policy(checkpoint).eval()
-    keys = [key_tuple(k) for k in policy.config["obs_keys"]]
+    policy, keys, val = held_out_frames(checkpoint, data, val_fraction)
     touch = [k for k in keys if isinstance(k, tuple) and k[0] in TOUCH_GROUPS]
     if not touch:
         raise VitacError(f"{checkpoint} reads no tactile input ({', '.join(map(str, keys))}); nothing to swap")
-    td, _ = load_dataset(data)
-    _, val = split_by_episode(td, val_fraction)  # the same held-out episodes as training's validation split
-    if val is None:
-        raise VitacError(f"{data} has too few episodes for a held-out split")
     # bare names are privileged forces and stages; a path (privileged/contact_left) names any boolean key
     fkey = key_tuple(force_key) if "/" in force_key else ("privileged", force_key)
     gkey = key_tuple(grasp_stage) if "/" in grasp_stage else ("stage", grasp_stage)
@@ -51,9 +46,8 @@ def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_st
         if len(press) == 0 or len(free) == 0:
             continue
         sel = press[torch.linspace(0, len(press) - 1, frames_per_episode).long()]
-        obs = val[sel].select(*keys).to_tensordict()
         # reference frames (tactile_ref="first") are the episode's first, the same for real and swapped touch
-        add_first_frames(obs, val, sel, [key_tuple(k) for k in policy.config.get("ref_keys", [])])
+        obs = policy_inputs(policy, keys, val, sel)
         swapped = obs.clone()
         donor = free[len(free) // 2]
         for k in touch:
