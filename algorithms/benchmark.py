@@ -151,13 +151,23 @@ class Benchmark:
         self._cell(path, run)
         return path
 
+    def demos_for(self, task: str, method: str) -> Path:
+        """The demos ``method`` trains on: the flows copy for the cumulative representation."""
+        return self.demos(task, flows=METHODS[method][1].get("tactile_repr") == "cumulative")
+
+    def train_dir(self, task: str, method: str) -> Path:
+        return self.out / "runs" / task / method
+
+    def eval_dir(self, task: str, method: str, lighting: str, variation: str) -> Path:
+        return self.out / "evals" / task / method / f"{lighting}-{variation}"
+
     def train(self, task: str, method: str) -> Path:
         from vitacbullet.algorithms.checkpoint import has_checkpoint
         from vitacbullet.algorithms.training import train
 
         policy, options = METHODS[method]
-        data = self.demos(task, flows=options.get("tactile_repr") == "cumulative")
-        path = self.out / "runs" / task / method
+        data = self.demos_for(task, method)
+        path = self.train_dir(task, method)
 
         def run(p):
             import torch
@@ -174,7 +184,7 @@ class Benchmark:
         from vitacbullet.algorithms.evaluation import evaluate
 
         ckpt = self.train(task, method)
-        path = self.out / "evals" / task / method / f"{lighting}-{variation}"
+        path = self.eval_dir(task, method, lighting, variation)
 
         def run(p):
             r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
@@ -190,13 +200,11 @@ class Benchmark:
         finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
         t0 = time.time()
         cells = list(dict.fromkeys(c for cs in self.cells.values() for c in cs))  # unique, in plan order
-        if report_only:
-            pass
-        elif self.jobs == 1:
+        if not report_only and self.jobs > 1:
+            self._run_parallel(cells)
+        elif not report_only:
             for cell in cells:
                 self.evaluate(*cell)
-        else:
-            self._run_parallel(cells)
         report = self.report()
         report["wall_seconds_this_run"] = round(time.time() - t0, 1)
         write_json_atomic(self.out / "benchmark.json", report)
@@ -204,10 +212,6 @@ class Benchmark:
 
         write_report(self.out, report)
         return report
-
-    def _cell_done(self, kind: str, key: tuple) -> bool:
-        sub = ("runs", *key) if kind == "train" else ("evals", *key[:2], f"{key[2]}-{key[3]}")
-        return (self.out.joinpath(*sub) / "cell.json").exists()
 
     def _run_parallel(self, cells: list) -> None:
         """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process; an
@@ -217,8 +221,8 @@ class Benchmark:
         import multiprocessing as mp
 
         for task, method, *_ in cells:  # all demos first, here, with every worker
-            self.demos(task, flows=METHODS[method][1].get("tactile_repr") == "cumulative")
-        pending = [c for c in cells if not self._cell_done("eval", c)]
+            self.demos_for(task, method)
+        pending = [c for c in cells if not (self.eval_dir(*c) / "cell.json").exists()]
         running = {}  # future -> (kind, key, progress-bar line)
         with cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"),
                                     initializer=_die_with_parent) as pool:
@@ -228,9 +232,10 @@ class Benchmark:
                     for cell in list(pending):
                         if len(running) >= self.jobs:
                             break
-                        job = ("eval", cell) if self._cell_done("train", cell[:2]) else ("train", cell[:2])
-                        if job in busy or ("train", cell[:2]) in busy:
+                        if ("train", cell[:2]) in busy:
                             continue  # that training is running: its evaluations wait for it
+                        trained = (self.train_dir(*cell[:2]) / "cell.json").exists()
+                        job = ("eval", cell) if trained else ("train", cell[:2])
                         if job[0] == "eval":
                             pending.remove(cell)
                         line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
@@ -253,7 +258,7 @@ class Benchmark:
             rows = []
             labels = {m: lab for lab, m in TABLES[name]["rows"].items()}
             for task, method, lighting, variation in cells:
-                marker = self.out / "evals" / task / method / f"{lighting}-{variation}" / "cell.json"
+                marker = self.eval_dir(task, method, lighting, variation) / "cell.json"
                 if not marker.exists():  # only with report_only: a cell not run (yet)
                     rep.setdefault("missing", []).append([name, task, method, lighting, variation])
                     continue

@@ -78,13 +78,13 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
              n_action_steps: int | None = None, position: int | None = None, observe=None) -> dict:
-    from tqdm import tqdm
-
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
     ``observe(k, row)``: called with episode k's observation row before every action, for analyses
     that record what a policy did step by step (``bulb_yaw --trace``).
     """
+    from tqdm import tqdm
+
     from vitacbullet.algorithms.checkpoint import load_policy
     from vitacbullet.envs.torchrl_env import episode_seed
     from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class

@@ -10,7 +10,6 @@ Unlike the other suites this one uses two processes for its third number.
 """
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import tempfile
 import time
@@ -20,10 +19,10 @@ from pathlib import Path
 def _checkpoint(tmp: Path) -> Path:
     from vitacbullet.algorithms.training import train
     from vitacbullet.data.synthetic import write_synthetic_dataset
-    from vitacbullet.io import write_json_atomic
+    from vitacbullet.io import read_json, write_json_atomic
 
     data = write_synthetic_dataset(tmp / "ds", episodes=2, steps=20, camera_hw=(64, 64), tactile_hw=(120, 160))
-    meta = json.loads((data / "meta.json").read_text())
+    meta = read_json(data / "meta.json", "dataset metadata")
     write_json_atomic(data / "meta.json", dict(meta, task="whiteboard_erasing"))  # evaluate it on a real task
     train("vitacmotor", data, tmp / "run", preset="cpu", steps=1, progress=False)
     return tmp / "run"

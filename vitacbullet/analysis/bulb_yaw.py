@@ -90,11 +90,11 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
     import tempfile
     from collections import defaultdict
 
-    from vitacbullet.algorithms.checkpoint import load_policy
+    from vitacbullet.algorithms.checkpoint import read_config, resolve_checkpoint
     from vitacbullet.algorithms.evaluation import evaluate
     from vitacbullet.errors import VitacError
 
-    task = load_policy(checkpoint).config.get("task")
+    task = read_config(resolve_checkpoint(checkpoint)).get("task")  # the config only: evaluate loads the policy
     if task != "lightbulb_insertion":
         raise VitacError(f"{checkpoint} was trained on {task!r}; --trace needs a lightbulb_insertion checkpoint")
     wrist, yaw0 = defaultdict(list), {}
