@@ -1,17 +1,26 @@
 """Pencil sharpening (paper §4.1, sparse sensor): take a pencil out of its cup, push it into a sharpener
 and hold it there until it is sharpened, then put it into a pencil holder.
 
-The sharpener's hole sits a few millimetres off the block's centre (a random offset per episode, below
-what the 128x128 cameras resolve once the pencil hides the hole) and is 1.2 mm wider than the pencil on
-each side. The blade at the hole's bottom is a compliant contact. Sharpening progresses only while the
-pencil presses the blade with at least F_SHARP and rubs the hole's walls with less than F_WALL: then it
-advances by 1/SHARP_STEPS per control step, and the tip darkens from wood to graphite. Pushing far too
-hard (blade above F_BREAK, or the walls above F_WALL_BREAK) breaks the lead: failure "pencil broken".
+The sharpener's hole sits a few millimetres off the block's centre (a random offset per episode) under a
+chamfered entrance (``FUNNEL``) and is 1.2 mm wider than the pencil on each side. The blade at the hole's
+bottom is a compliant contact whose height varies per episode by up to ``BLADE_SPREAD``, hidden inside
+the hole. The block sits on a sideways spring mount (``MOUNT_K``, with stops at ``MOUNT_TRAVEL``), so a
+hand that is off the hole pushes the sharpener aside instead of snapping the lead at once. Sharpening
+progresses only while the pencil presses the blade with between F_SHARP and F_SHARP_MAX (harder jams
+the blade) and pushes the walls sideways with less than F_WALL: then it advances by 1/SHARP_STEPS per
+control step, and the tip darkens from wood to graphite. Pushing far too hard (blade above F_BREAK, or
+the walls above F_WALL_BREAK, as at the mount's stops) breaks the lead: failure "pencil broken".
 
-What vision lacks, and touch gives: once the tip is in the hole, whether the pencil is pushed hard
-enough and whether it is pressed against a wall (the shear the pads feel) is invisible. The expert finds
-the hole with a spiral search when the tip lands on the block's top (force without progress), regulates
-the blade force, and moves sideways along the walls' reaction force until the shear vanishes.
+What vision lacks, and touch gives: once the tip is in the hole, how hard it presses the blade (whose
+height the cameras cannot see) and whether it pushes against a wall (the shear the pads feel) are
+invisible. The expert finds the hole with a spiral search when the tip lands on the block's top (force
+without progress), regulates the blade force, and moves sideways along the walls' push until it fades.
+
+Revision 2 (session 15): revision 1's walls were rigid and fixed, its blade at one height, its hole
+without a chamfer; its force-feedback expert failed at 2 mrad of joint noise (README, session 14), so
+success was decided by precision. Now (``python -m vitacbullet.analysis.expert_tolerance``) the expert
+succeeds at 4 and 6 mrad while the touch-blind expert (``--blind``), pressing to where the blade
+usually is, fails on most blades.
 """
 from __future__ import annotations
 
@@ -19,8 +28,8 @@ import numpy as np
 
 from vitacbullet.tasks.base import Task
 from vitacbullet.tasks.expert_utils import TiltMover, spiral_offsets, upright_offset
-from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, pad_contacts, plate_with_hole,
-                                           segment_in_frame, yaw_quat)
+from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, funnel, pad_contacts,
+                                           plate_with_hole, segment_in_frame, spring_mount, sprung_body, yaw_quat)
 
 PENCIL = dict(half=0.0035, length=0.15, mass=0.008, rgba=(0.95, 0.78, 0.15, 1.0))  # half = radius
 TIP = (PENCIL["half"], 0.006)  # the end that gets sharpened: radius, half length
@@ -30,13 +39,18 @@ START_INNER, START_H = 0.0055, 0.05
 SHARPENER_XY = (0.45, 0.0)
 SHARP_OUTER, SHARP_H, HOLE_DEPTH = 0.025, 0.045, 0.022
 HOLE = PENCIL["half"] + 0.0012  # hole half width
-BLADE_K, BLADE_DAMP = 3000.0, 60.0
+FUNNEL = 0.005  # the chamfered entrance: 5 mm deep, 5 mm wider than the hole on each side at the top
+MOUNT_K, MOUNT_DAMP = 150.0, 10.0  # the sharpener's sideways spring mount: 0.15 N per mm it is pushed off,
+MOUNT_TRAVEL = 0.010  # up to 10 mm, where it meets a stiff stop
+BLADE_K, BLADE_DAMP = 1500.0, 30.0
+BLADE_SPREAD = 0.005  # the blade sits up to 5 mm above or below its nominal height, hidden in the hole
 HOLDER_XY = (0.34, 0.17)
 HOLDER_INNER, HOLDER_H = 0.016, 0.06
-F_SHARP = 2.0  # N on the blade, at least
-F_WALL = 0.6  # N on the walls, at most
+F_SHARP, F_SHARP_MAX = 2.0, 6.0  # N on the blade: below, it does not cut; above, it jams (no progress)
+F_WALL = 2.0  # N of lateral push on the walls, at most
 SHARP_STEPS = 30  # qualifying control steps to sharpen (1.5 s at 20 Hz)
-F_BREAK, F_WALL_BREAK = 12.0, 6.0
+F_BREAK, F_WALL_BREAK = 25.0, 4.0
+BLOCK, BLADE = 1, 2  # the sharpener's links (sprung_body)
 SHARPENER_RGBA = (0.72, 0.18, 0.2, 1.0)
 BLADE_RGBA = (0.6, 0.62, 0.66, 1.0)
 CUP_RGBA = (0.3, 0.5, 0.35, 1.0)
@@ -49,11 +63,12 @@ class PencilSharpening(Task):
     stages = ("insert_sharpening", "put_into_holder", "whole_task")
     failures = ("pencil broken", "dropped pencil")
     max_steps = 450
+    revision = 2  # 1 (sessions 12-14): rigid walls, a fixed blade, no funnel; its expert failed at 2 mrad
 
     def load(self, rig) -> None:
         self.rig = rig
         self.arm = rig.arms[0]
-        self.pencil = self.sharpener = self.blade = self.holder = self.start_cup = -1
+        self.pencil = self.sharpener = self.holder = self.start_cup = -1
         rig.physics_hooks.append(self.after_physics_step)
 
     # ---- episode ---------------------------------------------------------------------------
@@ -66,16 +81,23 @@ class PencilSharpening(Task):
         self.sharp_xy = np.array(SHARPENER_XY) + rng.uniform(-0.015, 0.015, 2)
         self.sharp_yaw = float(rng.uniform(-np.pi / 4, np.pi / 4))
         self.hole_offset = rng.uniform(-0.0035, 0.0035, 2)
+        self.blade_shift = float(rng.uniform(-BLADE_SPREAD, BLADE_SPREAD))
         q = yaw_quat(c, self.sharp_yaw)
-        floor_top = SHARP_H - HOLE_DEPTH
+        floor_top = SHARP_H - HOLE_DEPTH + self.blade_shift
+        outer, off = (SHARP_OUTER, SHARP_OUTER), tuple(self.hole_offset)
         boxes = [((SHARP_OUTER, SHARP_OUTER, floor_top / 2), (0.0, 0.0, floor_top / 2))]
-        boxes += plate_with_hole((SHARP_OUTER, SHARP_OUTER), (HOLE, HOLE), HOLE_DEPTH, SHARP_H - HOLE_DEPTH / 2,
-                                 gap_offset=tuple(self.hole_offset))
-        self.sharpener = boxes_body(c, boxes, SHARPENER_RGBA, (*self.sharp_xy, 0.0), q)
+        straight = SHARP_H - FUNNEL - floor_top  # the hole's straight part, below the funnel
+        boxes += plate_with_hole(outer, (HOLE, HOLE), straight, floor_top + straight / 2, gap_offset=off)
+        boxes += plate_with_hole(outer, (HOLE + FUNNEL, HOLE + FUNNEL), FUNNEL, SHARP_H - FUNNEL / 2, gap_offset=off)
+        boxes += funnel(HOLE, FUNNEL, SHARP_H, off)
         blade = [((HOLE, HOLE, 0.001), (*self.hole_offset, floor_top + 0.001))]
-        self.blade = boxes_body(c, blade, BLADE_RGBA, (*self.sharp_xy, 0.0), q)
-        c.changeDynamics(self.blade, -1, contactStiffness=BLADE_K, contactDamping=BLADE_DAMP, lateralFriction=0.2)
-        c.changeDynamics(self.sharpener, -1, lateralFriction=0.3)
+        # the block (link BLOCK) and its blade (link BLADE) slide together on the spring mount, clear of the table
+        self.sharpener = sprung_body(c, [(boxes, SHARPENER_RGBA), (blade, BLADE_RGBA)], (*self.sharp_xy, 0.0), q)
+        c.changeDynamics(self.sharpener, BLADE, contactStiffness=BLADE_K, contactDamping=BLADE_DAMP, lateralFriction=0.2)
+        c.changeDynamics(self.sharpener, BLOCK, lateralFriction=0.3)
+        for link in (BLOCK, BLADE):
+            c.setCollisionFilterPair(self.sharpener, self.rig.table, link, -1, 0)
+        self.mount = np.zeros(2)
         self.blade_top = floor_top + 0.002
         # the start cup and the pencil holder
         self.start_xy = np.array(START_XY) + rng.uniform(-0.01, 0.01, 2)
@@ -120,8 +142,9 @@ class PencilSharpening(Task):
         return tip, top, float(np.arctan2(rot[1, 0], rot[0, 0]))
 
     def hole_xy(self) -> np.ndarray:
+        """Where the hole is now (its mount may be pushed off its rest pose)."""
         cs, sn = np.cos(self.sharp_yaw), np.sin(self.sharp_yaw)
-        o = self.hole_offset
+        o = self.hole_offset + self.mount
         return self.sharp_xy + np.array([cs * o[0] - sn * o[1], sn * o[0] + cs * o[1]])
 
     def depth(self) -> float:
@@ -136,9 +159,10 @@ class PencilSharpening(Task):
     # ---- physics bookkeeping ----------------------------------------------------------------
     def after_physics_step(self) -> None:
         c = self.rig.c
-        self.blade_sum += sum(cp[9] for cp in c.getContactPoints(self.pencil, self.blade))
+        self.mount = spring_mount(c, self.sharpener, MOUNT_K, MOUNT_DAMP, MOUNT_TRAVEL)
+        self.blade_sum += sum(cp[9] for cp in c.getContactPoints(self.pencil, self.sharpener, linkIndexB=BLADE))
         wall, vec = 0.0, np.zeros(3)
-        for cp in c.getContactPoints(self.pencil, self.sharpener):
+        for cp in c.getContactPoints(self.pencil, self.sharpener, linkIndexB=BLOCK):
             wall += cp[9]
             vec += np.asarray(cp[7]) * cp[9]  # on the pencil, pointing away from the wall
         self.wall_sum += wall
@@ -152,7 +176,7 @@ class PencilSharpening(Task):
         self.wall_vec = self.wall_vec_sum / n
         self.blade_sum, self.wall_sum, self.wall_vec_sum, self.n = 0.0, 0.0, np.zeros(3), 0
         lateral = float(np.linalg.norm(self.wall_vec[:2]))
-        if self.progress < 1.0 and self.blade_force >= F_SHARP and lateral < F_WALL:
+        if self.progress < 1.0 and F_SHARP <= self.blade_force <= F_SHARP_MAX and lateral < F_WALL:
             self.progress = min(1.0, self.progress + 1.0 / SHARP_STEPS)
             colour = WOOD + (GRAPHITE - WOOD) * self.progress
             self.rig.c.changeVisualShape(self.pencil, 0, rgbaColor=colour.tolist())
@@ -203,21 +227,27 @@ class PencilSharpening(Task):
                 "holder_xy": self.holder_xy.astype(np.float32)}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng):
-        return _PencilExpert(self, rng)
+    def expert(self, rng, blind: bool = False):
+        """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``)."""
+        return _PencilExpert(self, rng, blind)
 
 
 class _PencilExpert:
     """Grasp near the top, carry the pencil upright over the (estimated) hole, find the hole by a spiral
     when the tip lands on the block, press the blade with a target force while yielding to the walls'
-    push, then lift it out and drop it into the holder."""
+    push, then lift it out and drop it into the holder.
 
-    def __init__(self, task: PencilSharpening, rng):
-        self.t, self.rng = task, rng
+    ``blind``: the same plan without touch. It cannot feel the blade or the walls: it regulates the blade
+    force it imagines from the tip's depth below the nominal blade (a policy that saw many sharpeners but
+    cannot feel presses to where the blade usually is) and never yields to a wall.
+    """
+
+    def __init__(self, task: PencilSharpening, rng, blind: bool = False):
+        self.t, self.rng, self.blind = task, rng, blind
         self.speed = float(rng.uniform(0.8, 1.2))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
         self.hole_noise = rng.normal(0, 0.001, 2)  # a visual estimate of where the hole is
-        self.f_target = float(rng.uniform(2.6, 3.6))
+        self.f_target = float(rng.uniform(3.0, 4.5))
         self.tip_local = None
         self.plan = self._plan()
 
@@ -251,6 +281,19 @@ class _PencilExpert:
         yield from m.go(m.target + np.array([0, 0, 0.08]), self.yaw, 0.05)
         while True:
             yield from m.hold(m.target, self.yaw, 0.05, steps=1)
+
+    # ---- what the expert feels (the blind one imagines the blade at its nominal height, no walls) ----
+    def _blade_force(self) -> float:
+        if not self.blind:
+            return self.t.blade_force
+        nominal_top = SHARP_H - HOLE_DEPTH + 0.002
+        return BLADE_K * max(0.0, nominal_top - self.t.ends()[0][2])
+
+    def _wall_vec(self) -> np.ndarray:
+        return np.zeros(3) if self.blind else self.t.wall_vec
+
+    def _wall_force(self) -> float:
+        return 0.0 if self.blind else self.t.wall_force
 
     def _upright(self, gain: float) -> None:
         m = self.mover
@@ -288,16 +331,19 @@ class _PencilExpert:
                     yield m._action(self.yaw, 0.0)
                 z, aim, comply, pressing = hover[2], self.hole[:2].copy(), np.zeros(2), 0
                 continue
-            inside = t.depth() > 0.004
-            if inside and not pressing:  # sliding down the hole: yield to the walls' push (bounded)
-                comply = np.clip(comply + np.clip(0.0004 * t.wall_vec[:2], -0.0002, 0.0002), -0.0015, 0.0015)
-            if inside and (t.blade_force > 0.3 or pressing):  # on the blade: regulate its force
+            inside = t.depth() > FUNNEL + 0.002  # past the chamfer, in the hole's straight part
+            wall_vec, wall_force = self._wall_vec()[:2], self._wall_force()
+            if t.depth() > -0.001 and not pressing:  # down the funnel and the hole: yield to the walls' push
+                comply = np.clip(comply + np.clip(0.0004 * wall_vec, -0.0002, 0.0002), -0.004, 0.004)
+            if inside and (self._blade_force() > 0.3 or pressing):  # on the blade: regulate its force
                 pressing += 1
                 m.pressing = True
-                z -= float(np.clip(0.0001 * (self.f_target - t.blade_force), -0.0003, 0.0003))
+                z -= float(np.clip(0.0001 * (self.f_target - self._blade_force()), -0.0003, 0.0003))
                 self._upright(0.15)
-                aim, comply = t.ends()[0][:2].copy(), np.zeros(2)
-            elif t.wall_force > (2.5 if inside else 1.0):  # on the block's top or caught on a rim: elsewhere
+                # hold the hand over where the hole was seen, moved along the walls' push until the rub
+                # fades (aiming at the tip instead would chase the sprung sharpener as it yields)
+                comply = np.clip(comply + np.clip(0.0003 * wall_vec, -0.0003, 0.0003), -0.004, 0.004)
+            elif wall_force > 4.0 or (t.depth() < 0.001 and wall_force > 1.0):  # caught, or on the block's top
                 z = (t.ends()[0][2] + 0.002) if inside else SHARP_H + 0.001
                 aim, comply = self.hole[:2] + next(spiral, np.zeros(2)), np.zeros(2)
                 for _ in range(2):
@@ -306,7 +352,7 @@ class _PencilExpert:
                 continue
             else:
                 z -= (0.015 if t.depth() > -0.003 else 0.025) * self.speed * 0.05
-                if t.wall_force < 0.2:
+                if wall_force < 0.2:
                     self._upright(0.2)
             m.target = self._tcp_for_tip(np.array([*(aim + comply), z]), remeasure=not pressing)
             yield m._action(self.yaw, 0.0)

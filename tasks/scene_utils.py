@@ -9,16 +9,27 @@ from __future__ import annotations
 import numpy as np
 
 from vitacbullet.tactile.shapes import cylinder_mesh
+from vitacbullet.tasks.expert_utils import quat_mul
+
+
+def box_shapes(c, boxes, rgba, collide: bool = True):
+    """The collision and visual shape arrays of ``boxes = [(half_extents, local_pos[, local_quat]), ...]``
+    (one colour); collision -1 when ``collide`` is false."""
+    types = [c.GEOM_BOX] * len(boxes)
+    halves = [list(map(float, b[0])) for b in boxes]
+    frames = [list(map(float, b[1])) for b in boxes]
+    turns = [list(map(float, b[2])) if len(b) > 2 else [0.0, 0.0, 0.0, 1.0] for b in boxes]
+    vis = c.createVisualShapeArray(types, halfExtents=halves, visualFramePositions=frames,
+                                   visualFrameOrientations=turns, rgbaColors=[list(rgba)] * len(boxes))
+    col = c.createCollisionShapeArray(types, halfExtents=halves, collisionFramePositions=frames,
+                                      collisionFrameOrientations=turns) if collide else -1
+    return col, vis
 
 
 def boxes_body(c, boxes, rgba, pos, quat=(0, 0, 0, 1), mass: float = 0.0, collide: bool = True) -> int:
-    """One body made of boxes ``[(half_extents, local_pos), ...]`` (body frame), a single colour."""
-    types = [c.GEOM_BOX] * len(boxes)
-    halves = [list(map(float, h)) for h, _ in boxes]
-    frames = [list(map(float, p)) for _, p in boxes]
-    vis = c.createVisualShapeArray(types, halfExtents=halves, visualFramePositions=frames,
-                                   rgbaColors=[list(rgba)] * len(boxes))
-    col = c.createCollisionShapeArray(types, halfExtents=halves, collisionFramePositions=frames) if collide else -1
+    """One body made of boxes ``[(half_extents, local_pos), ...]`` (body frame), a single colour; a box
+    may carry a third element, its orientation in the body frame (a quaternion)."""
+    col, vis = box_shapes(c, boxes, rgba, collide)
     return c.createMultiBody(mass, col, vis, basePosition=list(pos), baseOrientation=list(quat))
 
 
@@ -41,6 +52,62 @@ def plate_with_hole(outer, gap, thickness: float, z: float = 0.0, gap_offset=(0.
         out.append((((ox - x_hi) / 2, gy, ht), ((ox + x_hi) / 2, cy, z)))
     if x_lo > -ox:
         out.append((((x_lo + ox) / 2, gy, ht), ((-ox + x_lo) / 2, cy, z)))
+    return out
+
+
+def sprung_body(c, parts, pos, quat=(0, 0, 0, 1), mass: float = 0.4) -> int:
+    """A fixture on a sideways spring mount: a fixed base with two prismatic joints (the body frame's x,
+    then y; joint indices 0 and 1) carrying ``parts = [(boxes, rgba), ...]``, each one link of one colour
+    (``boxes`` as for ``boxes_body``): the first on the y slider (link 1), the others fixed to it (links
+    2, 3, ...). Its joint motors are off; ``spring_mount`` pulls it back to the rest pose."""
+    made = [box_shapes(c, boxes, rgba) for boxes, rgba in parts]
+    n = 1 + len(parts)
+    uid = c.createMultiBody(0.0, -1, -1, basePosition=list(pos), baseOrientation=list(quat),
+                            linkMasses=[0.05 * mass, mass] + [0.05 * mass] * (len(parts) - 1),
+                            linkCollisionShapeIndices=[-1] + [m[0] for m in made],
+                            linkVisualShapeIndices=[-1] + [m[1] for m in made],
+                            linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
+                            linkInertialFramePositions=[[0, 0, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+                            linkParentIndices=[0, 1] + [2] * (len(parts) - 1),
+                            linkJointTypes=[c.JOINT_PRISMATIC, c.JOINT_PRISMATIC] + [c.JOINT_FIXED] * (len(parts) - 1),
+                            linkJointAxis=[[1, 0, 0], [0, 1, 0]] + [[0, 0, 1]] * (len(parts) - 1))
+    for j in (0, 1):
+        c.setJointMotorControl2(uid, j, c.VELOCITY_CONTROL, force=0.0)
+    return uid
+
+
+def spring_mount(c, uid, stiffness: float, damping: float, travel: float, stop_stiffness: float = 5000.0):
+    """Apply a ``sprung_body``'s mount force for the next physics step (call after every step: Bullet
+    clears joint torques after each): a spring and damper, and beyond ``travel`` (m) from rest a stop
+    ``stop_stiffness`` N/m stiff. Returns the mount's displacement (x, y) in the body frame."""
+    q = np.array([c.getJointState(uid, j)[0] for j in (0, 1)])
+    v = np.array([c.getJointState(uid, j)[1] for j in (0, 1)])
+    past = np.sign(q) * np.maximum(np.abs(q) - travel, 0.0)
+    force = -stiffness * q - damping * v - stop_stiffness * past
+    for j in (0, 1):
+        c.setJointMotorControl2(uid, j, c.TORQUE_CONTROL, force=float(force[j]))
+    return q
+
+
+def funnel(gap: float, depth: float, top: float, offset=(0.0, 0.0), wall: float = 0.003):
+    """Four 45-degree slabs (boxes with orientations, for ``boxes_body``) lining a square funnel that
+    narrows from half width ``gap + depth`` at height ``top`` to ``gap`` at ``top - depth``, centred at
+    ``offset`` (body frame): a chamfered hole entrance that guides a tip landing within ``depth`` of the
+    hole into it. The slabs overlap at the corners, behind the funnel's surface."""
+    s = np.sqrt(0.5)
+    half = (depth / s / 2, gap + depth, wall / 2)  # along the slope, across it, thickness
+    out = []
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            centre = np.array([offset[0], offset[1], top - depth / 2 - s * wall / 2])
+            centre[axis] += sign * (gap + depth / 2 + s * wall / 2)
+            if axis == 0:  # turn about y: the slab's local x runs up the slope, away from the hole
+                q = (0.0, -sign * np.sin(np.pi / 8), 0.0, np.cos(np.pi / 8))
+                out.append((half, tuple(centre), q))
+            else:  # the same slab turned a quarter about z first, then about x
+                q = quat_mul((sign * np.sin(np.pi / 8), 0.0, 0.0, np.cos(np.pi / 8)),
+                             (0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)))
+                out.append((half, tuple(centre), q))
     return out
 
 

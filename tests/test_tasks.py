@@ -131,28 +131,56 @@ def test_misaligned_bulb_jams(monkeypatch):
         env.close()
 
 
-def test_pencil_shoved_sideways_breaks():
-    """Once the tip is in the hole, a policy blind to the shear shoves the hand 6 mm sideways: the lead
+@pytest.mark.parametrize("shove,breaks", [(0.004, False), (0.02, True)])
+def test_pencil_shoved_sideways(shove, breaks):
+    """Once the tip is in the hole, a hand blind to the shear shoves sideways: 4 mm is taken up by the
+    sharpener's spring mount (it yields, the lead holds); 20 mm drives it towards its stops and the lead
     snaps on the hole's wall."""
+    from vitacbullet.tasks import pencil_sharpening as ps
+
     env = VitacEnv("pencil_sharpening", expert=True, **SMALL)
     try:
         obs, info = env.reset(seed=3)
         t = env.task
-        while not (t.depth() > 0.01 and np.linalg.norm(t.ends()[0][:2] - t.hole_xy()) < 0.003):
+        while not (t.depth() > 0.012 and np.linalg.norm(t.ends()[0][:2] - t.hole_xy()) < 0.003):
             obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
             assert not (term or trunc)
         m = env._expert.mover
         m.pressing = True
-        goal = m.target + np.array([0.006, 0.0, -0.005])
+        goal = m.target + np.array([shove, 0.0, -0.001])
+        moved = 0.0
         for _ in range(40):
             m.target = goal
             obs, _, term, trunc, info = env.step(m._action(m.yaw, 0.0))
+            moved = max(moved, float(np.linalg.norm(t.mount)))
             if term or trunc:
                 break
-        assert info["failure"] == "pencil broken", info["failure"]
-        assert np.linalg.norm(t.wall_vec[:2]) > 5.0 and t.progress < 1.0
+        if breaks:
+            assert info["failure"] == "pencil broken", info["failure"]
+            assert np.linalg.norm(t.wall_vec[:2]) > ps.F_WALL_BREAK and moved > ps.MOUNT_TRAVEL / 2 and t.progress < 1.0
+        else:
+            assert not info["failure"], info["failure"]
+            assert 0.001 < moved < ps.MOUNT_TRAVEL
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("seed", [1, 4])  # blades 3.1 mm above and 4.0 mm below their nominal height
+def test_pencil_blade_height_needs_touch(seed):
+    """The blade's height is hidden in the hole: the force-feedback expert sharpens on a blade far from
+    its nominal height, the touch-blind expert (pressing to where the blade usually is) does not."""
+    from vitacbullet.tasks import pencil_sharpening as ps
+
+    outcomes = {}
+    for expert in (True, "blind"):
+        env = VitacEnv("pencil_sharpening", expert=expert, **SMALL)
+        try:
+            _, info, _ = run(env, seed)
+            assert abs(env.task.blade_shift) > 0.6 * ps.BLADE_SPREAD
+            outcomes[expert] = bool(info["stage"]["insert_sharpening"])
+        finally:
+            env.close()
+    assert outcomes == {True: True, "blind": False}, outcomes
 
 
 def test_pencil_sharpening_needs_force_and_alignment():
