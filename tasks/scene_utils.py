@@ -103,11 +103,10 @@ def funnel(gap: float, depth: float, top: float, offset=(0.0, 0.0), wall: float 
             centre[axis] += sign * (gap + depth / 2 + s * wall / 2)
             if axis == 0:  # turn about y: the slab's local x runs up the slope, away from the hole
                 q = (0.0, -sign * np.sin(np.pi / 8), 0.0, np.cos(np.pi / 8))
-                out.append((half, tuple(centre), q))
             else:  # the same slab turned a quarter about z first, then about x
                 q = quat_mul((sign * np.sin(np.pi / 8), 0.0, 0.0, np.cos(np.pi / 8)),
                              (0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)))
-                out.append((half, tuple(centre), q))
+            out.append((half, tuple(centre), tuple(q)))
     return out
 
 

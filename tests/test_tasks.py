@@ -341,3 +341,54 @@ def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_check
         assert len(t["wrist_deg_every_4"]) == -(-t["steps"] // 4) and t["wrist_deg_every_4"][0] == 0
     with pytest.raises(VitacError, match="needs a lightbulb_insertion checkpoint"):
         wrist_trace(tiny_checkpoint, 1)  # a whiteboard checkpoint
+
+
+def test_funnel_slopes_into_the_hole():
+    """Rays straight down hit the chamfer's 45-degree slope (height falls 1:1 towards the hole, on all
+    four sides) and pass through the hole itself."""
+    import pybullet as p
+    from pybullet_utils import bullet_client
+
+    from vitacbullet.tasks.scene_utils import boxes_body, funnel
+
+    gap, depth, top = 0.005, 0.005, 0.04
+    c = bullet_client.BulletClient(connection_mode=p.DIRECT)
+    try:
+        boxes_body(c, funnel(gap, depth, top, offset=(0.01, 0.0)), (1, 0, 0, 1), (0, 0, 0))
+        # a quarter and half way up the slope (Bullet's ray cast against a thin tilted box is off by up
+        # to 1.7 mm near the box's upper end, so the test stays below it)
+        for u in (0.25, 0.5):
+            for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                r = gap + u * depth
+                hit = c.rayTest([0.01 + dx * r, dy * r, top + 0.01], [0.01 + dx * r, dy * r, 0.0])[0]
+                assert hit[0] >= 0 and abs(hit[3][2] - (top - depth + u * depth)) < 2e-4, (u, dx, dy, hit)
+        assert c.rayTest([0.01 + 0.8 * gap, 0.0, top + 0.01], [0.01 + 0.8 * gap, 0.0, 0.0])[0][0] == -1
+    finally:
+        c.disconnect()
+
+
+def test_spring_mount_pulls_back_and_stops():
+    """The sprung sharpener yields sideways like a spring (force = stiffness x displacement) up to its
+    travel, where the stop takes over, and returns to rest when let go."""
+    import pybullet as p
+    from pybullet_utils import bullet_client
+
+    from vitacbullet.tasks.scene_utils import spring_mount, sprung_body
+
+    k, travel = 150.0, 0.01
+    c = bullet_client.BulletClient(connection_mode=p.DIRECT)
+    try:
+        c.setTimeStep(1 / 240)
+        uid = sprung_body(c, [([((0.02, 0.02, 0.02), (0, 0, 0.02))], (1, 0, 0, 1))], (0, 0, 0))
+
+        def settle(push, steps=1200):
+            for _ in range(steps):
+                q = spring_mount(c, uid, k, 10.0, travel)
+                c.applyExternalForce(uid, 1, [push, 0, 0], [0, 0, 0.02], c.LINK_FRAME)
+                c.stepSimulation()
+            return q
+        assert abs(settle(0.75)[0] - 0.75 / k) < 3e-4  # 0.75 N: 5 mm
+        assert travel < settle(5.0)[0] < travel + 0.002  # 5 N would be 33 mm: held at the stop
+        assert abs(settle(0.0)[0]) < 3e-4
+    finally:
+        c.disconnect()
