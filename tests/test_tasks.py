@@ -392,3 +392,28 @@ def test_spring_mount_pulls_back_and_stops():
         assert abs(settle(0.0)[0]) < 3e-4
     finally:
         c.disconnect()
+
+
+def test_pencil_trace_names_the_furthest_stage():
+    """The pencil trace's stage of an episode is the furthest one its per-step record reached."""
+    from vitacbullet.analysis.pencil_trace import furthest_stage
+
+    T = 6
+    hole = np.tile([0.45, 0.0, 0.045, 0.0], (T, 1))
+    held, lifted = np.ones(T, bool), np.tile([0.30, -0.18, 0.1], (T, 1))
+
+    def at(xy, z):
+        return np.tile([*xy, z], (T, 1))
+
+    zero = np.zeros(T)
+    over, inside = at((0.452, 0.0), 0.05), at((0.451, 0.0), 0.03)
+    assert furthest_stage(~held, lifted, hole, zero, zero) == "no grasp"
+    assert furthest_stage(held, lifted, hole, zero, zero) == "not at the hole"
+    assert furthest_stage(held, over, hole, zero, zero) == "not in the hole"
+    assert furthest_stage(held, np.vstack([lifted[:1] * [1, 1, 0.05], over[1:]]), hole, zero, zero) == \
+        "not in the hole"  # low in its cup at the start is not in the sharpener's hole
+    assert furthest_stage(held, inside, hole, zero, zero) == "not on the blade"
+    assert furthest_stage(held, inside, hole, np.full(T, 1.0), zero) == "too light"
+    assert furthest_stage(held, inside, hole, np.full(T, 9.0), zero) == "too hard"
+    assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.full(T, 0.5)) == "in the window"
+    assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.linspace(0, 1, T)) == "sharpened"
