@@ -286,7 +286,7 @@ class _PencilExpert:
     def _blade_force(self) -> float:
         if not self.blind:
             return self.t.blade_force
-        nominal_top = SHARP_H - HOLE_DEPTH + 0.002
+        nominal_top = self.t.blade_top - self.t.blade_shift  # where the blade usually is
         return BLADE_K * max(0.0, nominal_top - self.t.ends()[0][2])
 
     def _wall_vec(self) -> np.ndarray:
@@ -310,10 +310,10 @@ class _PencilExpert:
         return np.asarray(p, float) - rot @ self.tip_local
 
     def _insert_and_sharpen(self, hover):
-        """Lower the tip into the hole (spiral search while it lands on the block's top), then press the
-        blade with the target force. Once on the blade, the tip is held by the blade and the walls: the
-        hand aims at where the tip is (it never drags the tip sideways through the grasp) and turns the
-        pencil upright about it, because a tilted pencil presses its tip into a wall (the shear)."""
+        """Lower the tip down the chamfer into the hole (spiral search while it lands on the block's top),
+        then press the blade with the target force. Once on the blade the hand stays over where the hole
+        was seen, moved along the walls' push (the sprung sharpener yields to a hand that is off), and
+        turns the pencil upright, because a tilted pencil presses its tip into a wall (the shear)."""
         t, m = self.t, self.mover
         spiral = iter(spiral_offsets(0.0015, turns=4, per_turn=6))
         aim, comply = self.hole[:2].copy(), np.zeros(2)

@@ -27,6 +27,12 @@ STAGES = ("no grasp", "not at the hole", "not in the hole", "not on the blade", 
           "in the window", "sharpened")
 
 
+def tip_to_hole(tip, hole):
+    """Per step: the tip's horizontal distance from the hole's centre and its depth below the hole's top."""
+    tip, hole = np.asarray(tip, float), np.asarray(hole, float)
+    return np.linalg.norm(tip[:, :2] - hole[:, :2], axis=1), hole[:, 2] - tip[:, 2]
+
+
 def furthest_stage(contact, tip, hole, blade, progress) -> str:
     """The furthest stage of one episode from its per-step arrays: ``contact`` (both pads, bool),
     ``tip`` (T, 3) pencil tip, ``hole`` (T, 4) hole x, y, top height, yaw, ``blade`` (T,) N,
@@ -40,7 +46,7 @@ def furthest_stage(contact, tip, hole, blade, progress) -> str:
     held = contact & (tip[:, 2] > 0.02)
     if not held.any():
         return "no grasp"
-    off, depth = np.linalg.norm(tip[:, :2] - hole[:, :2], axis=1), hole[:, 2] - tip[:, 2]
+    off, depth = tip_to_hole(tip, hole)
     if not (held & (off < HOLE + FUNNEL - PENCIL["half"])).any():  # the whole tip within the chamfer's mouth
         return "not at the hole"
     if not ((off < HOLE) & (depth > FUNNEL + 0.002)).any():  # past the chamfer, over the hole (not the cup)
@@ -80,8 +86,8 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
         t = {key: np.array(v) for key, v in trace[e["episode"]].items()}
         contact = (t["contact_left"] > 0) & (t["contact_right"] > 0)
         stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"])
-        off = np.linalg.norm(t["pencil_tip"][:, :2] - t["hole_pose"][:, :2], axis=1)
-        depth = np.where(off < HOLE, t["hole_pose"][:, 2] - t["pencil_tip"][:, 2], -np.inf)  # over the hole only
+        off, depth = tip_to_hole(t["pencil_tip"], t["hole_pose"])
+        depth = np.where(off < HOLE, depth, -np.inf)  # over the hole only
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
