@@ -140,6 +140,8 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
     yy, xx = torch.meshgrid(torch.arange(24.0), torch.arange(24.0), indexing="ij")
     cy, cx = (red * yy).sum((1, 2)) / red.sum((1, 2)), (red * xx).sum((1, 2)) / red.sum((1, 2))
     td.set(("privileged", "angle"), torch.atan2(cy - 11.5, cx - 11.5))
+    noise = torch.rand(len(cx), generator=torch.Generator().manual_seed(0)) * 24  # in no frame
+    td.set(("privileged", "centre"), torch.stack([cx, noise], 1))  # a vector quantity, probed by element
     path = tmp_path / "probe"
     td.memmap_(path / "data")
     write_json_atomic(path / "meta.json", read_json(src / "meta.json"))
@@ -159,3 +161,12 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
     assert np.isfinite(seen["early_circular_correlation"])
     first = cue_probe(path, "privileged/angle", ["pixels/third"], angle=True, epochs=1, first_steps=3)
     assert (first["train_frames"], first["val_frames"]) == (19 * 3, 5 * 3)
+    # a vector quantity is probed one element at a time: the square's column (drawn), the noise (not)
+    x = cue_probe(path, "privileged/centre", ["pixels/third"], epochs=6, index=0)
+    assert x["index"] == 0 and x["pearson_r"] > 0.8 and x["mae"] < 0.5 * x["baseline_mae"], x
+    n = cue_probe(path, "privileged/centre", ["pixels/third"], epochs=6, index=1)
+    assert n["mae"] > 0.9 * n["baseline_mae"], n
+    with pytest.raises(VitacError, match="not a scalar.*--index"):
+        cue_probe(path, "privileged/centre", ["pixels/third"])
+    with pytest.raises(VitacError, match="--index 2 does not name an element"):
+        cue_probe(path, "privileged/centre", ["pixels/third"], index=2)

@@ -417,3 +417,26 @@ def test_pencil_trace_names_the_furthest_stage():
     assert furthest_stage(held, inside, hole, np.full(T, 9.0), zero) == "too hard"
     assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.full(T, 0.5)) == "in the window"
     assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.linspace(0, 1, T)) == "sharpened"
+
+
+def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
+    """The aim is the held tip's lowest point near the hole; its slope on the holes is 1 for a policy that
+    goes where the hole is and 0 for one that goes to one place whatever the scene."""
+    from vitacbullet.analysis.pencil_trace import aim, aim_follows_hole
+
+    hole = np.tile([0.45, 0.01, 0.045, 0.0], (3, 1))
+    tip = np.array([[0.30, -0.18, 0.10], [0.452, 0.012, 0.05], [0.46, 0.0, 0.08]])
+    assert np.allclose(aim(np.ones(3, bool), tip, hole), [0.452, 0.012])  # the lowest of the near steps
+    assert aim(np.array([True, False, False]), tip, hole) is None  # never near while held
+    holes = [np.array([0.44 + 0.005 * i, -0.01 + 0.004 * ((i * 7) % 5)]) for i in range(6)]
+    follows = aim_follows_hole(holes + [holes[0]], [h + 0.002 for h in holes] + [None])  # None: never aimed
+    assert follows["episodes"] == 6 and follows["x"]["slope"] == 1.0 and follows["y"]["r"] == 1.0
+    assert follows["x"]["aim_error_mm"] == 2.0
+    blind = aim_follows_hole(holes, [np.array([0.45, 0.0]) + 0.0001 * (i % 2) for i in range(6)])
+    assert abs(blind["x"]["slope"]) < 0.05 and blind["x"]["hole_sd_mm"] > 5
+    assert aim_follows_hole(holes[:2], holes[:2])["x"]["slope"] is None  # too few episodes
+    from vitacbullet.analysis.pencil_trace import main
+    from vitacbullet.data.synthetic import write_synthetic_dataset
+
+    other = write_synthetic_dataset(tmp_path / "other", episodes=2, steps=4)  # not pencil demos: one-line error
+    assert main([str(other), "--demos"]) == 2

@@ -16,8 +16,11 @@ on the quantity (the lightbulb expert turns the bulb after step 70): what a poli
 ``--shuffle`` trains on labels permuted across training episodes, a control that must score near zero.
 ``--first-steps K`` keeps each episode's first K steps only: before the arm has moved, so the probe
 sees one scene per episode, as a policy does at the moment it must decide from the first frames.
+``--index I`` probes element I of a vector quantity (for example ``privileged/hole_pose`` of pencil
+sharpening: 0 is the hole's x, 1 its y, in metres).
 
     python -m vitacbullet.analysis.cue_probe DATA --target privileged/yaw_error --angle [--views pixels/third pixels/wrist]
+    python -m vitacbullet.analysis.cue_probe DATA --target privileged/hole_pose --index 0
 """
 from __future__ import annotations
 
@@ -69,7 +72,8 @@ def _scores(pred: np.ndarray, true: np.ndarray, base: np.ndarray, angle: bool) -
 
 def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third", "pixels/wrist"),
               angle: bool = False, epochs: int = 8, val_fraction: float = 0.2, shuffle: bool = False,
-              early: int = 40, first_steps: int | None = None, seed: int = 0, progress: bool = False) -> dict:
+              early: int = 40, first_steps: int | None = None, seed: int = 0, progress: bool = False,
+              index: int | None = None) -> dict:
     from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
     from vitacbullet.errors import VitacError
 
@@ -80,8 +84,13 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
         if k not in keys:
             have = sorted("/".join(x) if isinstance(x, tuple) else x for x in keys)
             raise VitacError(f"{data} has no {'/'.join(k) if isinstance(k, tuple) else k!r} ({what}); it has: {', '.join(have)}")
-    if td.get(tkey).ndim != 1:
-        raise VitacError(f"--target {target} is not a scalar per frame (shape {tuple(td.get(tkey).shape[1:])})")
+    shape = tuple(td.get(tkey).shape[1:])
+    if index is None and shape:
+        raise VitacError(f"--target {target} is not a scalar per frame (shape {shape}); "
+                         f"probe one element of it with --index I")
+    if index is not None and (len(shape) != 1 or not 0 <= index < shape[0]):
+        raise VitacError(f"--index {index} does not name an element of --target {target} (shape {shape})")
+    label = (lambda x: x.get(tkey)) if index is None else (lambda x: x.get(tkey)[:, index])
     if len({tuple(td.get(v).shape[1:3]) for v in vkeys}) != 1:
         raise VitacError(f"--views {' '.join(views)} differ in size; probe views of one size at a time")
     train, val = split_by_episode(td, val_fraction)
@@ -91,7 +100,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
         train, val = (x[torch.nonzero(x["step"] < first_steps).flatten()] for x in (train, val))
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
-    y_tr, y_val = train.get(tkey).double().numpy(), val.get(tkey).double().numpy()
+    y_tr, y_val = label(train).double().numpy(), label(val).double().numpy()
     if shuffle:  # permute whole episodes' labels: keeps each label's distribution, breaks its link to frames
         ep = train["episode"].numpy()
         uniq = np.unique(ep)
@@ -120,7 +129,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     dec = (lambda z: np.arctan2(z[:, 0], z[:, 1])) if angle else (lambda z: z[:, 0])
     base = np.full_like(y_val, dec(np.asarray(mu)[None])[0])
     early_m = val["step"].numpy() < early
-    return {"data": str(data), "task": meta.get("task"), "target": target, "views": list(views),
+    return {"data": str(data), "task": meta.get("task"), "target": target, "index": index, "views": list(views),
             "frames_hw": list(x_tr.shape[2:]), "train_frames": len(x_tr), "val_frames": len(x_val),
             "val_episodes": int(len(torch.unique(val["episode"]))), "epochs": epochs, "shuffled_labels": shuffle,
             "first_steps": first_steps,
@@ -134,6 +143,7 @@ def main(argv=None) -> int:
     p.add_argument("data")
     p.add_argument("--target", default="privileged/yaw_error")
     p.add_argument("--views", nargs="+", default=["pixels/third", "pixels/wrist"])
+    p.add_argument("--index", type=int, default=None, help="probe element I of a vector target")
     p.add_argument("--angle", action="store_true", help="the target is an angle in radians")
     p.add_argument("--epochs", type=int, default=8)
     p.add_argument("--val-fraction", type=float, default=0.2)
@@ -149,7 +159,8 @@ def main(argv=None) -> int:
     from vitacbullet.errors import run_script
 
     probe = lambda: cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction,  # noqa: E731
-                              a.shuffle, a.early, a.first_steps, a.seed, progress=True)
+                              a.shuffle, a.early, a.first_steps, a.seed, progress=True,
+                              index=a.index)
     return run_script(lambda: print_json(probe(), a.out), "cue_probe")
 
 

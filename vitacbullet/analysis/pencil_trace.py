@@ -15,7 +15,16 @@ in the task's order:
     in the window     pressed inside the window but was not sharpened (too short, or the walls' push)
     sharpened         sharpening done
 
+Does the policy aim at the hole it sees? Each episode also records the hole's position and the
+policy's ``aim``: where the held tip went lowest within ``AIM_RADIUS`` of the hole, its attempt to
+go in. ``aim_follows_hole`` regresses the aims on the holes across episodes, per axis: a slope near 1
+means the policy places the pencil where this episode's hole is; near 0, at one place whatever the
+scene (as the bulb policies made one turn in every episode), so the frames' cue is not being used.
+
+``--demos`` scores a demo dataset's expert the same way (its reference: a slope of 1).
+
     python -m vitacbullet.analysis.pencil_trace RUN [--episodes 15] [--out F.json]
+    python -m vitacbullet.analysis.pencil_trace DATA --demos [--out F.json]
 """
 from __future__ import annotations
 
@@ -23,6 +32,7 @@ import argparse
 
 import numpy as np
 
+AIM_RADIUS = 0.03  # m: how near the hole a held tip counts as going for it
 STAGES = ("no grasp", "not at the hole", "not in the hole", "not on the blade", "too light", "too hard",
           "in the window", "sharpened")
 
@@ -31,6 +41,11 @@ def tip_to_hole(tip, hole):
     """Per step: the tip's horizontal distance from the hole's centre and its depth below the hole's top."""
     tip, hole = np.asarray(tip, float), np.asarray(hole, float)
     return np.linalg.norm(tip[:, :2] - hole[:, :2], axis=1), hole[:, 2] - tip[:, 2]
+
+
+def held(contact, tip):
+    """Per step: the pads hold the pencil lifted off the cup's floor."""
+    return np.asarray(contact, bool) & (np.asarray(tip, float)[:, 2] > 0.02)
 
 
 def furthest_stage(contact, tip, hole, blade, progress) -> str:
@@ -43,11 +58,11 @@ def furthest_stage(contact, tip, hole, blade, progress) -> str:
     blade, progress = np.asarray(blade, float), np.asarray(progress, float)
     if progress.max(initial=0.0) >= 1.0:
         return "sharpened"
-    held = contact & (tip[:, 2] > 0.02)
-    if not held.any():
+    lifted = held(contact, tip)
+    if not lifted.any():
         return "no grasp"
     off, depth = tip_to_hole(tip, hole)
-    if not (held & (off < HOLE + FUNNEL - PENCIL["half"])).any():  # the whole tip within the chamfer's mouth
+    if not (lifted & (off < HOLE + FUNNEL - PENCIL["half"])).any():  # the whole tip within the chamfer's mouth
         return "not at the hole"
     if not ((off < HOLE) & (depth > FUNNEL + 0.002)).any():  # past the chamfer, over the hole (not the cup)
         return "not in the hole"
@@ -58,6 +73,52 @@ def furthest_stage(contact, tip, hole, blade, progress) -> str:
     if not ((blade >= F_SHARP) & (blade <= F_SHARP_MAX)).any():
         return "too hard"
     return "in the window"
+
+
+def aim(lifted, tip, hole):
+    """The held tip's (x, y) at its lowest point within AIM_RADIUS of the hole, or None if it never came;
+    ``lifted`` is ``held``'s per-step mask."""
+    lifted, tip, hole = np.asarray(lifted, bool), np.asarray(tip, float), np.asarray(hole, float)
+    near = lifted & (tip_to_hole(tip, hole)[0] < AIM_RADIUS)
+    if not near.any():
+        return None
+    i = np.flatnonzero(near)[np.argmin(tip[near, 2])]
+    return tip[i, :2]
+
+
+def aim_follows_hole(holes, aims) -> dict:
+    """Per axis, the least-squares slope and Pearson r of the aims on the holes across episodes (None where
+    fewer than 3 episodes aimed or the holes do not vary)."""
+    pairs = [(h, a) for h, a in zip(holes, aims) if a is not None]
+    out = {"episodes": len(pairs)}
+    for i, axis in enumerate("xy"):
+        h = np.array([p[0][i] for p in pairs], float)
+        a = np.array([p[1][i] for p in pairs], float)
+        ok = len(pairs) >= 3 and h.std() > 0
+        slope = float(np.polyfit(h, a, 1)[0]) if ok else None
+        r = float(np.corrcoef(h, a)[0, 1]) if ok and a.std() > 0 else None
+        out[axis] = {"slope": None if slope is None else round(slope, 2), "r": None if r is None else round(r, 2),
+                     "hole_sd_mm": round(1000 * float(h.std()), 1) if len(h) else None,
+                     "aim_error_mm": round(1000 * float(np.abs(a - h).mean()), 1) if len(h) else None}
+    return out
+
+
+def demo_aims(data) -> dict:
+    """``aim_follows_hole`` of the expert's episodes in a pencil demo dataset."""
+    from vitacbullet.data.dataset import load_dataset
+    from vitacbullet.errors import VitacError
+
+    td, meta = load_dataset(data)
+    if meta.get("task") != "pencil_sharpening":
+        raise VitacError(f"{data} holds {meta.get('task')!r} demos; --demos needs a pencil_sharpening dataset")
+    p = {k: td.get(("privileged", k)).numpy() for k in ("contact_left", "contact_right", "pencil_tip", "hole_pose")}
+    contact, episode = (p["contact_left"] > 0) & (p["contact_right"] > 0), td["episode"].numpy()
+    holes, aims = [], []
+    for e in np.unique(episode):
+        m = episode == e
+        holes.append(p["hole_pose"][m][0, :2])
+        aims.append(aim(held(contact[m], p["pencil_tip"][m]), p["pencil_tip"][m], p["hole_pose"][m]))
+    return {"data": str(data), "episodes": len(holes), "aim_follows_hole": aim_follows_hole(holes, aims)}
 
 
 def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -> dict:
@@ -81,33 +142,39 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
 
     with tempfile.TemporaryDirectory() as tmp:
         r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe)
-    rows = []
+    rows, holes, aims = [], [], []
     for e in r["per_episode"]:
         t = {key: np.array(v) for key, v in trace[e["episode"]].items()}
         contact = (t["contact_left"] > 0) & (t["contact_right"] > 0)
         stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"])
         off, depth = tip_to_hole(t["pencil_tip"], t["hole_pose"])
         depth = np.where(off < HOLE, depth, -np.inf)  # over the hole only
+        holes.append(t["hole_pose"][0, :2])  # at rest: where the frames show it before anything touches it
+        aims.append(aim(held(contact, t["pencil_tip"]), t["pencil_tip"], t["hole_pose"]))
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
                      "max_blade_force": round(float(t["blade_force"].max()), 2),
-                     "progress": round(float(t["sharpen_progress"].max()), 2)})
+                     "progress": round(float(t["sharpen_progress"].max()), 2),
+                     "hole_xy_mm": [round(1000 * float(v), 1) for v in holes[-1]],
+                     "aim_xy_mm": None if aims[-1] is None else [round(1000 * float(v), 1) for v in aims[-1]]})
     counts = {s: sum(row["stage"] == s for row in rows) for s in STAGES}
     return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
-            "furthest_stage": counts, "per_episode": rows}
+            "furthest_stage": counts, "aim_follows_hole": aim_follows_hole(holes, aims), "per_episode": rows}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("checkpoint", metavar="RUN")
     p.add_argument("--episodes", type=int, default=15)
+    p.add_argument("--demos", action="store_true", help="RUN is a demo dataset: score its expert's aims")
     p.add_argument("--out", default=None, help="also write the result to this JSON file")
     a = p.parse_args(argv)
     from vitacbullet.analysis import print_json
     from vitacbullet.errors import run_script
 
-    return run_script(lambda: print_json(pencil_trace(a.checkpoint, a.episodes), a.out), "pencil_trace")
+    job = (lambda: demo_aims(a.checkpoint)) if a.demos else (lambda: pencil_trace(a.checkpoint, a.episodes))
+    return run_script(lambda: print_json(job(), a.out), "pencil_trace")
 
 
 if __name__ == "__main__":
