@@ -164,6 +164,10 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
     # a vector quantity is probed one element at a time: the square's column (drawn), the noise (not)
     x = cue_probe(path, "privileged/centre", ["pixels/third"], epochs=6, index=0)
     assert x["index"] == 0 and x["pearson_r"] > 0.8 and x["mae"] < 0.5 * x["baseline_mae"], x
+    res = cue_probe(path, "privileged/centre", ["pixels/third"], epochs=6, index=0, encoder="resnet18")
+    assert res["encoder"] == "resnet18" and res["mae"] < 0.5 * res["baseline_mae"], res  # the policies' encoder
+    with pytest.raises(VitacError, match="unknown --encoder 'vit'"):
+        cue_probe(path, "privileged/centre", ["pixels/third"], index=0, encoder="vit")
     n = cue_probe(path, "privileged/centre", ["pixels/third"], epochs=6, index=1)
     assert n["mae"] > 0.9 * n["baseline_mae"], n
     with pytest.raises(VitacError, match="not a scalar.*--index"):

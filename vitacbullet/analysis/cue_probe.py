@@ -16,6 +16,9 @@ on the quantity (the lightbulb expert turns the bulb after step 70): what a poli
 ``--shuffle`` trains on labels permuted across training episodes, a control that must score near zero.
 ``--first-steps K`` keeps each episode's first K steps only: before the arm has moved, so the probe
 sees one scene per episode, as a policy does at the moment it must decide from the first frames.
+``--encoder resnet18`` swaps the probe's CNN for the camera encoder the policies use at the ``cpu``
+preset (a width-16 GroupNorm ResNet-18 shared by the views and its 1×1 projection, whose token map is 2×2 at 64
+px), to ask whether that encoder, trained on the quantity directly, can read it.
 ``--index I`` probes element I of a vector quantity (for example ``privileged/hole_pose`` of pencil
 sharpening: 0 is the hole's x, 1 its y, in metres).
 
@@ -48,6 +51,35 @@ class ProbeCNN(nn.Module):
         return self.head(self.conv(x))
 
 
+class PolicyEncoderProbe(nn.Module):
+    """The ACT family's ``cpu``-preset camera encoder (``MODEL_PRESETS["cpu"]``, GroupNorm): one ResNet-18 for all
+    views, a 1×1 projection to the transformer's width; the tokens of every view, flattened, feed the
+    same head as ``ProbeCNN``'s."""
+
+    def __init__(self, in_ch: int, hw: tuple[int, int], out: int):
+        super().__init__()
+        from vitacbullet.algorithms.configuration_act import MODEL_PRESETS, ACTConfig
+        from vitacbullet.algorithms.encoders import ResNet18
+
+        cpu = MODEL_PRESETS["cpu"]
+        self.views = in_ch // 3
+        self.backbone = ResNet18(3, cpu["resnet_width"], ACTConfig.backbone_norm)
+        self.proj = nn.Conv2d(self.backbone.out_channels, cpu["hidden"], 1)
+        with torch.no_grad():
+            n = self._tokens(torch.zeros(1, in_ch, *hw)).shape[1]
+        self.head = nn.Sequential(nn.Linear(n, 128), nn.ReLU(), nn.Linear(128, out))
+
+    def _tokens(self, x):
+        b, _, h, w = x.shape
+        return self.proj(self.backbone(x.reshape(b * self.views, 3, h, w))).reshape(b, -1)
+
+    def forward(self, x):
+        return self.head(self._tokens(x))
+
+
+ENCODERS = {"probe": ProbeCNN, "resnet18": PolicyEncoderProbe}
+
+
 def _frames(td, views) -> torch.Tensor:
     """(N, 3·len(views), h, w) uint8 (a quarter of float's memory; scaled per batch by ``_float``)."""
     return torch.cat([td.get(v).permute(0, 3, 1, 2) for v in views], 1).contiguous()
@@ -73,10 +105,12 @@ def _scores(pred: np.ndarray, true: np.ndarray, base: np.ndarray, angle: bool) -
 def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third", "pixels/wrist"),
               angle: bool = False, epochs: int = 8, val_fraction: float = 0.2, shuffle: bool = False,
               early: int = 40, first_steps: int | None = None, seed: int = 0, progress: bool = False,
-              index: int | None = None) -> dict:
+              index: int | None = None, encoder: str = "probe") -> dict:
     from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
     from vitacbullet.errors import VitacError
 
+    if encoder not in ENCODERS:
+        raise VitacError(f"unknown --encoder {encoder!r}; choose one of {', '.join(ENCODERS)}")
     td, meta = load_dataset(data)
     keys = {key_tuple(k) for k in td.keys(include_nested=True, leaves_only=True)}
     tkey, vkeys = key_tuple(target), [key_tuple(v) for v in views]
@@ -111,7 +145,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     mu, sd = z_tr.mean(0), z_tr.std(0) + 1e-8
     x_tr, x_val = _frames(train, vkeys), _frames(val, vkeys)
     z_t = torch.from_numpy((z_tr - mu) / sd).float()
-    net = ProbeCNN(x_tr.shape[1], tuple(x_tr.shape[2:]), z_t.shape[1])
+    net = ENCODERS[encoder](x_tr.shape[1], tuple(x_tr.shape[2:]), z_t.shape[1])
     opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
     batch = 64
     from tqdm import tqdm
@@ -129,7 +163,8 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     dec = (lambda z: np.arctan2(z[:, 0], z[:, 1])) if angle else (lambda z: z[:, 0])
     base = np.full_like(y_val, dec(np.asarray(mu)[None])[0])
     early_m = val["step"].numpy() < early
-    return {"data": str(data), "task": meta.get("task"), "target": target, "index": index, "views": list(views),
+    return {"data": str(data), "task": meta.get("task"), "target": target, "index": index, "encoder": encoder,
+            "views": list(views),
             "frames_hw": list(x_tr.shape[2:]), "train_frames": len(x_tr), "val_frames": len(x_val),
             "val_episodes": int(len(torch.unique(val["episode"]))), "epochs": epochs, "shuffled_labels": shuffle,
             "first_steps": first_steps,
@@ -143,6 +178,8 @@ def main(argv=None) -> int:
     p.add_argument("data")
     p.add_argument("--target", default="privileged/yaw_error")
     p.add_argument("--views", nargs="+", default=["pixels/third", "pixels/wrist"])
+    p.add_argument("--encoder", default="probe", choices=sorted(ENCODERS),
+                   help="probe: the small CNN; resnet18: the policies' cpu-preset camera encoder")
     p.add_argument("--index", type=int, default=None, help="probe element I of a vector target")
     p.add_argument("--angle", action="store_true", help="the target is an angle in radians")
     p.add_argument("--epochs", type=int, default=8)
@@ -160,7 +197,7 @@ def main(argv=None) -> int:
 
     probe = lambda: cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction,  # noqa: E731
                               a.shuffle, a.early, a.first_steps, a.seed, progress=True,
-                              index=a.index)
+                              index=a.index, encoder=a.encoder)
     return run_script(lambda: print_json(probe(), a.out), "cue_probe")
 
 
