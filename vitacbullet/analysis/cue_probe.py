@@ -18,7 +18,9 @@ on the quantity (the lightbulb expert turns the bulb after step 70): what a poli
 sees one scene per episode, as a policy does at the moment it must decide from the first frames.
 ``--encoder resnet18`` swaps the probe's CNN for the camera encoder the policies use at the ``cpu``
 preset (a width-16 GroupNorm ResNet-18 shared by the views and its 1×1 projection, whose token map is 2×2 at 64
-px), to ask whether that encoder, trained on the quantity directly, can read it.
+px), trained with the policies' optimizer (the ``cpu`` training preset: AdamW, lr 5e-4 with warmup and
+cosine decay, batch 16, gradient clipping), to ask whether that encoder, trained on the quantity
+directly, can read it.
 ``--index I`` probes element I of a vector quantity (for example ``privileged/hole_pose`` of pencil
 sharpening: 0 is the hole's x, 1 its y, in metres).
 
@@ -146,8 +148,18 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
     x_tr, x_val = _frames(train, vkeys), _frames(val, vkeys)
     z_t = torch.from_numpy((z_tr - mu) / sd).float()
     net = ENCODERS[encoder](x_tr.shape[1], tuple(x_tr.shape[2:]), z_t.shape[1])
-    opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
-    batch = 64
+    if encoder == "probe":
+        opt, batch, clip = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4), 64, None
+        sched = None
+    else:  # the policies' encoder is trained as the policies are: the cpu training preset's optimizer
+        from vitacbullet.algorithms.presets import TRAIN_PRESETS
+        from vitacbullet.algorithms.training import cosine_with_warmup
+
+        hp = TRAIN_PRESETS["cpu"]
+        opt = torch.optim.AdamW(net.parameters(), lr=hp["lr"], weight_decay=hp["weight_decay"])
+        batch, clip = hp["batch_size"], hp["grad_clip"]
+        total = epochs * -(-len(x_tr) // batch)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(min(hp["warmup_steps"], total // 10), total))
     from tqdm import tqdm
 
     for _ in tqdm(range(epochs), desc="cue probe", disable=not progress):
@@ -156,7 +168,11 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
             loss = nn.functional.mse_loss(net(_float(x_tr[idx])), z_t[idx])
             opt.zero_grad()
             loss.backward()
+            if clip is not None:
+                nn.utils.clip_grad_norm_(net.parameters(), clip)
             opt.step()
+            if sched is not None:
+                sched.step()
     net.eval()
     with torch.no_grad():
         z_val = torch.cat([net(_float(x)) for x in x_val.split(256)]).double().numpy() * sd + mu
