@@ -86,6 +86,12 @@ def aim(lifted, tip, hole):
     return tip[i, :2]
 
 
+def hole_and_aim(contact, tip, hole):
+    """One episode's hole position at rest (its first step, before anything touches it) and its aim."""
+    hole = np.asarray(hole, float)
+    return hole[0, :2], aim(held(contact, tip), tip, hole)
+
+
 def aim_follows_hole(holes, aims) -> dict:
     """Per axis, the least-squares slope and Pearson r of the aims on the holes across episodes (None where
     fewer than 3 episodes aimed or the holes do not vary)."""
@@ -113,11 +119,9 @@ def demo_aims(data) -> dict:
         raise VitacError(f"{data} holds {meta.get('task')!r} demos; --demos needs a pencil_sharpening dataset")
     p = {k: td.get(("privileged", k)).numpy() for k in ("contact_left", "contact_right", "pencil_tip", "hole_pose")}
     contact, episode = (p["contact_left"] > 0) & (p["contact_right"] > 0), td["episode"].numpy()
-    holes, aims = [], []
-    for e in np.unique(episode):
-        m = episode == e
-        holes.append(p["hole_pose"][m][0, :2])
-        aims.append(aim(held(contact[m], p["pencil_tip"][m]), p["pencil_tip"][m], p["hole_pose"][m]))
+    pairs = [hole_and_aim(contact[m], p["pencil_tip"][m], p["hole_pose"][m])
+             for m in (episode == e for e in np.unique(episode))]
+    holes, aims = [h for h, _ in pairs], [a for _, a in pairs]
     return {"data": str(data), "episodes": len(holes), "aim_follows_hole": aim_follows_hole(holes, aims)}
 
 
@@ -149,8 +153,9 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
         stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"])
         off, depth = tip_to_hole(t["pencil_tip"], t["hole_pose"])
         depth = np.where(off < HOLE, depth, -np.inf)  # over the hole only
-        holes.append(t["hole_pose"][0, :2])  # at rest: where the frames show it before anything touches it
-        aims.append(aim(held(contact, t["pencil_tip"]), t["pencil_tip"], t["hole_pose"]))
+        h, a = hole_and_aim(contact, t["pencil_tip"], t["hole_pose"])
+        holes.append(h)
+        aims.append(a)
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
