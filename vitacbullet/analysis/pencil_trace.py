@@ -43,6 +43,11 @@ def tip_to_hole(tip, hole):
     return np.linalg.norm(tip[:, :2] - hole[:, :2], axis=1), hole[:, 2] - tip[:, 2]
 
 
+def both_pads(record) -> np.ndarray:
+    """Per step: both pads touch the pencil, from a record holding ``contact_left`` and ``contact_right``."""
+    return (np.asarray(record["contact_left"]) > 0) & (np.asarray(record["contact_right"]) > 0)
+
+
 def held(contact, tip):
     """Per step: the pads hold the pencil lifted off the cup's floor."""
     return np.asarray(contact, bool) & (np.asarray(tip, float)[:, 2] > 0.02)
@@ -118,7 +123,7 @@ def demo_aims(data) -> dict:
     if meta.get("task") != "pencil_sharpening":
         raise VitacError(f"{data} holds {meta.get('task')!r} demos; --demos needs a pencil_sharpening dataset")
     p = {k: td.get(("privileged", k)).numpy() for k in ("contact_left", "contact_right", "pencil_tip", "hole_pose")}
-    contact, episode = (p["contact_left"] > 0) & (p["contact_right"] > 0), td["episode"].numpy()
+    contact, episode = both_pads(p), td["episode"].numpy()
     pairs = [hole_and_aim(contact[m], p["pencil_tip"][m], p["hole_pose"][m])
              for m in (episode == e for e in np.unique(episode))]
     holes, aims = [h for h, _ in pairs], [a for _, a in pairs]
@@ -149,7 +154,7 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
     rows, holes, aims = [], [], []
     for e in r["per_episode"]:
         t = {key: np.array(v) for key, v in trace[e["episode"]].items()}
-        contact = (t["contact_left"] > 0) & (t["contact_right"] > 0)
+        contact = both_pads(t)
         stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"])
         off, depth = tip_to_hole(t["pencil_tip"], t["hole_pose"])
         depth = np.where(off < HOLE, depth, -np.inf)  # over the hole only
