@@ -21,6 +21,13 @@ Session 12 (README) found the first version, with both yaws drawn over the full 
 cues (a 4 x 6 mm mark, a dark slot in a dark square block), unlearnable: no policy turned the bulb by
 what an episode needed. Session 13 found the second version's expert deciding the whole turn at the
 first step (grasping at half of it), which left too few distinct frames to learn that decision from.
+Revision 3 (the turn after the lift) was no better: a probe could not read the turn from the frames
+before it at 64 px, with 48 or 192 episodes, because the cues were a few pixels in the third view and
+out of the wrist camera's sight until the bulb was over the socket. Revision 4 (session 17) makes the
+cue one a from-scratch CNN can learn: the bulb waits in its holder at the nominal yaw (within
+BULB_YAW_RANGE), so the turn to make is the socket's yaw alone; the socket shows it by a long pale
+tongue on the table on its key side (TONGUE), and the expert carries the bulb over the socket first and
+turns there, where the wrist camera sees the tongue's angle turn with it until it points ahead.
 """
 from __future__ import annotations
 
@@ -58,7 +65,13 @@ F_JAM = 6.0  # N held for JAM_STEPS control steps with the plug not in: jammed
 JAM_STEPS = 5
 F_BACKOFF = 1.5  # N, the expert lifts and searches above this when the plug makes no progress
 ALIGN_YAW_DEG = 5.0  # the plug fits the slot within this yaw error: the align_with_socket stage
-YAW_RANGE = np.radians(45)  # socket and bulb (in its stand) each start within this of yaw 0
+YAW_RANGE = np.radians(45)  # the socket starts within this of yaw 0
+BULB_YAW_RANGE = np.radians(3)  # the bulb waits in its holder within this of yaw 0 (revision 4)
+# the socket's key side, for the cameras: a flat pale tongue on the table (half sizes, m), visual only;
+# at 64 px the wrist camera sees it some 15 px long as the bulb hovers above the socket (revision 4)
+TONGUE = (0.006, 0.03, 0.0005)
+TONGUE_RGBA = (0.95, 0.85, 0.3, 1.0)
+HOVER_TURN = 0.035  # the expert's turn rate over the socket (rad per control step)
 KEY_RGBA = (0.12, 0.1, 0.1, 1.0)  # the key stripe on the (pale) bulb's top: dark
 SOCKET_KEY_RGBA = (0.92, 0.92, 0.88, 1.0)  # the key stripe on the (dark) socket's top: pale
 
@@ -71,7 +84,8 @@ class LightbulbInsertion(Task):
     max_steps = 400
     # 2: yaws within YAW_RANGE, key stripes on bulb and socket (session 12)
     # 3: the expert grasps at the nominal yaw and makes the whole turn after the lift (session 13)
-    revision = 3
+    # 4: the bulb at the nominal yaw, the socket's tongue, the turn made over the socket (session 17)
+    revision = 4
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -101,12 +115,14 @@ class LightbulbInsertion(Task):
         # the socket's key side: a stripe on its top between the notch and the edge, visual only
         key = [((0.008, 0.0025, 0.0003), (0.0, SOCKET_OUTER - 0.004, SOCKET_TOP + 0.0003))]
         self.socket_key = boxes_body(c, key, SOCKET_KEY_RGBA, (*self.socket_xy, 0.0), yaw_quat(c, self.socket_yaw), collide=False)
+        tongue = [(TONGUE, (0.0, SOCKET_OUTER + TONGUE[1], TONGUE[2]))]
+        self.tongue = boxes_body(c, tongue, TONGUE_RGBA, (*self.socket_xy, 0.0), yaw_quat(c, self.socket_yaw), collide=False)
         c.changeDynamics(self.contacts, -1, contactStiffness=CONTACT_K, contactDamping=CONTACT_DAMP)
         c.changeDynamics(self.socket, -1, lateralFriction=0.3)  # smooth plastic
         # stand: a cup whose pocket holds the plug loosely; the bulb rests on its rim
         self.stand_xy = np.array(STAND_XY) + rng.uniform(-0.015, 0.015, 2)
         self.stand = boxes_body(c, cup((STAND_INNER, STAND_INNER), STAND_H), STAND_RGBA, (*self.stand_xy, 0.0))
-        self.bulb = self._make_bulb(c, r, h, self.obj["rgba"], float(rng.uniform(-YAW_RANGE, YAW_RANGE)))
+        self.bulb = self._make_bulb(c, r, h, self.obj["rgba"], float(rng.uniform(-BULB_YAW_RANGE, BULB_YAW_RANGE)))
         for _ in range(40):
             c.stepSimulation()
         self.hold = GraspHold(c, self.arm, self.bulb)
@@ -235,8 +251,8 @@ def _wrap(a: float) -> float:
 
 
 class _BulbExpert:
-    """Grasp the bulb at the nominal yaw whatever the turn, lift, carry it over the socket while turning,
-    hold it upright, then lower the plug with force feedback: on a force rise without progress,
+    """Grasp the bulb at the nominal yaw, lift, carry it over the socket, turn it there (the wrist camera
+    sees the socket's tongue), hold it upright, then lower the plug with force feedback: on a force rise without progress,
     lift a little and try the next yaw/position of a search; once in, push until the light comes on."""
 
     def __init__(self, task: LightbulbInsertion, rng):
@@ -262,12 +278,18 @@ class _BulbExpert:
         yield from m.go(grasp, yaw, 0.06, speed=0.12 * self.speed)
         yield from m.hold(grasp, yaw, 0.0, steps=10)
         yield from m.glide(grasp + np.array([0, 0, 0.07]), yaw, 0.0, speed=0.15 * self.speed)
-        # turn so that the (estimated) bulb yaw matches the socket's
-        _, rel, _ = t.in_hand()
-        self.yaw = _wrap(t.socket_yaw - rel - self.yaw_noise)
+        # over the socket at the grasp yaw, then turn there so that the (estimated) bulb yaw matches the
+        # socket's: revision 3 turned on the way, before the wrist camera could see the socket (session 17)
         self.socket = np.array([*t.socket_xy, SOCKET_TOP])
         hover = self.socket + np.array([0, 0, 0.012])
-        yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), self.yaw, 0.0)
+        self.yaw = yaw
+        yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), yaw, 0.0)
+        _, rel, _ = t.in_hand()
+        self.yaw = _wrap(t.socket_yaw - rel - self.yaw_noise)
+        n = max(int(np.ceil(abs(self.yaw - yaw) / (HOVER_TURN * self.speed))), 1)
+        for i in range(1, n + 1):
+            yield m._action(yaw + (self.yaw - yaw) * i / n, 0.0)
+        yield from m.hold(m.target, self.yaw, 0.0, steps=4)
         yield from m.glide(self._tcp_for_tip(hover), self.yaw, 0.0, speed=0.06 * self.speed)
         # the bulb may have turned in the grasp on the way: measure again and correct, upright
         for _ in range(3):

@@ -259,8 +259,9 @@ def test_failure_counts_tallies_reasons_only():
 
 
 def test_bulb_and_socket_yaws_stay_in_range_and_the_key_stripes_are_visual_only():
-    """Revision 2: both yaws within YAW_RANGE (the turn never wraps around), and the socket's key stripe
-    has no collision shape, so touch senses what it did before the stripes were added."""
+    """The socket's yaw within YAW_RANGE (the turn never wraps around), the bulb's within BULB_YAW_RANGE
+    (revision 4: the turn is the socket's yaw alone), and the socket's key stripe and tongue have no
+    collision shape, so touch senses what it did before they were added."""
     import vitacbullet.tasks.lightbulb_insertion as bulb
 
     env = VitacEnv("lightbulb_insertion", camera_hw=(16, 16), tactile_hw=(18, 24))
@@ -269,9 +270,11 @@ def test_bulb_and_socket_yaws_stay_in_range_and_the_key_stripes_are_visual_only(
         for seed in range(8):
             _, info = env.reset(seed=seed)
             t = env.task
-            assert abs(t.socket_yaw) <= bulb.YAW_RANGE and abs(t.plug_pose()[1]) <= bulb.YAW_RANGE + 0.02
+            assert abs(t.socket_yaw) <= bulb.YAW_RANGE and abs(t.plug_pose()[1]) <= bulb.BULB_YAW_RANGE + 0.02
             turns.append(float(info["privileged"]["yaw_error"]))
-            assert env.rig.c.getCollisionShapeData(t.socket_key, -1) == ()
+            assert np.isclose(turns[-1], t.plug_pose()[1] - t.socket_yaw, atol=1e-5)  # the socket decides it
+            for body in (t.socket_key, t.tongue):
+                assert env.rig.c.getCollisionShapeData(body, -1) == ()
         assert max(abs(x) for x in turns) <= 2 * bulb.YAW_RANGE + 0.02 and np.std(turns) > np.radians(10)
     finally:
         env.close()
