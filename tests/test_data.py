@@ -126,7 +126,7 @@ def test_sampler_history_and_missing_keys(ds):
         ChunkSampler(td, BatchSpec([("flow", "left", "cumulative")], 2), 4, torch.Generator())
 
 
-def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
+def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path, capsys):
     """The probe's verdict must follow the frames: the angle of the red square about the image centre is
     drawn in every third-view frame (readable), the same labels shuffled across episodes are not."""
     import numpy as np
@@ -174,3 +174,15 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path):
         cue_probe(path, "privileged/centre", ["pixels/third"])
     with pytest.raises(VitacError, match="--index 2 does not name an element"):
         cue_probe(path, "privileged/centre", ["pixels/third"], index=2)
+    # a probe that scores like the mean says so only if it fitted its training frames: blank frames
+    # cannot be fitted (train_loss stays at the mean's 1.0), and main warns that this says nothing
+    assert seen["fitted"] and seen["train_loss"] < 0.5, seen
+    blank = load_dataset(path)[0].to_tensordict()
+    blank["pixels", "third"].zero_()
+    blank.memmap_(tmp_path / "blank" / "data")
+    write_json_atomic(tmp_path / "blank" / "meta.json", read_json(src / "meta.json"))
+    flat = cue_probe(tmp_path / "blank", "privileged/angle", ["pixels/third"], angle=True, epochs=3)
+    assert not flat["fitted"] and flat["train_loss"] > 0.95, flat
+    assert main([str(tmp_path / "blank"), "--target", "privileged/angle", "--angle", "--views", "pixels/third",
+                 "--epochs", "1"]) == 0
+    assert "did not fit its training frames" in capsys.readouterr().err

@@ -24,6 +24,14 @@ directly, can read it.
 ``--index I`` probes element I of a vector quantity (for example ``privileged/hole_pose`` of pencil
 sharpening: 0 is the hole's x, 1 its y, in metres).
 
+A probe that scores like the mean has only said something if it fitted its training frames: from
+scratch this CNN can sit on a plateau where it predicts the mean for many epochs before the loss falls
+(session 17 found the ``--angle`` probe on the lightbulb's first frames at the training loss of the mean
+after 26 epochs, where the same frames probed without ``--angle`` broke through at epoch 4). So the
+result carries ``train_loss``, the last epoch's mean squared error on the training frames in units of
+the target's variance (1.0 is the mean's), and ``fitted`` (below 0.9); an unfitted probe is reported
+as such, not as an unreadable cue.
+
     python -m vitacbullet.analysis.cue_probe DATA --target privileged/yaw_error --angle [--views pixels/third pixels/wrist]
     python -m vitacbullet.analysis.cue_probe DATA --target privileged/hole_pose --index 0
 """
@@ -162,10 +170,13 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
         sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(min(hp["warmup_steps"], total // 10), total))
     from tqdm import tqdm
 
+    train_loss = float("nan")
     for _ in tqdm(range(epochs), desc="cue probe", disable=not progress):
         net.train()
+        total_loss = 0.0
         for idx in torch.randperm(len(x_tr), generator=gen).split(batch):
             loss = nn.functional.mse_loss(net(_float(x_tr[idx])), z_t[idx])
+            total_loss += float(loss) * len(idx)
             opt.zero_grad()
             loss.backward()
             if clip is not None:
@@ -173,6 +184,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
             opt.step()
             if sched is not None:
                 sched.step()
+        train_loss = total_loss / len(x_tr)  # the normalized targets have unit variance: 1.0 is the mean's
     net.eval()
     with torch.no_grad():
         z_val = torch.cat([net(_float(x)) for x in x_val.split(256)]).double().numpy() * sd + mu
@@ -183,7 +195,7 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
             "views": list(views),
             "frames_hw": list(x_tr.shape[2:]), "train_frames": len(x_tr), "val_frames": len(x_val),
             "val_episodes": int(len(torch.unique(val["episode"]))), "epochs": epochs, "shuffled_labels": shuffle,
-            "first_steps": first_steps,
+            "first_steps": first_steps, "train_loss": round(train_loss, 4), "fitted": bool(train_loss < 0.9),
             **_scores(dec(z_val), y_val, base, angle),
             "early_steps": early, **{f"early_{k}": v for k, v in
                                      _scores(dec(z_val)[early_m], y_val[early_m], base[early_m], angle).items()}}
@@ -214,7 +226,18 @@ def main(argv=None) -> int:
     probe = lambda: cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction,  # noqa: E731
                               a.shuffle, a.early, a.first_steps, a.seed, progress=True,
                               index=a.index, encoder=a.encoder)
-    return run_script(lambda: print_json(probe(), a.out), "cue_probe")
+    def report():
+        res = probe()
+        print_json(res, a.out)
+        if not res["fitted"]:
+            import sys
+
+            print(f"cue_probe: warning: the probe did not fit its training frames (train_loss {res['train_loss']}, "
+                  f"1.0 is the mean's), so its scores say nothing about the cue: train longer (--epochs) "
+                  f"or try --encoder resnet18", file=sys.stderr)
+        return 0
+
+    return run_script(report, "cue_probe")
 
 
 if __name__ == "__main__":
