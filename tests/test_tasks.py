@@ -280,6 +280,28 @@ def test_bulb_and_socket_yaws_stay_in_range_and_the_key_stripes_are_visual_only(
         env.close()
 
 
+def test_wrist_trace_turns_in_the_sense_of_the_turn_needed():
+    """The wrist trace reads the last joint; its turn in world yaw must be the bulb's, so that a policy
+    turning as needed scores +1 (until session 17 the joint's own sign was compared: the expert scored -1)."""
+    from vitacbullet.analysis.bulb_yaw import WRIST_JOINT, tool_yaw_turn_deg
+
+    env = VitacEnv("lightbulb_insertion", expert=True, **SMALL)
+    start = {}
+
+    def note(env):
+        start.update(yaw=env.task.plug_pose()[1], turn=-env.task.yaw_error(),
+                     wrist=float(env.task.arm.joint_positions()[WRIST_JOINT]))
+
+    try:
+        obs, info, _ = run(env, 2, before=note)
+        made = tool_yaw_turn_deg([start["wrist"], float(obs["proprio"][WRIST_JOINT])])[-1]
+        bulb = np.degrees(env.task.plug_pose()[1] - start["yaw"])
+    finally:
+        env.close()
+    assert info["success"] and abs(np.degrees(start["turn"])) > 5, start
+    assert abs(made - bulb) < 5 and np.sign(made) == np.sign(start["turn"]), (made, bulb, start)
+
+
 def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     """Episodes that end aligned made exactly the turn each needed (correlation 1); a policy that turns
     every bulb by the same angle shows no correlation, whatever its initial errors."""

@@ -14,7 +14,7 @@ wrist views at a few steps, at each ``--resolutions`` size (the ``cpu`` preset's
 
 ``--trace RUN --episodes N`` re-runs a checkpoint's first N evaluation episodes (the same seeds and
 policy noise as ``vitacbullet eval``, nominal conditions) and records the wrist joint: how far the
-policy turned the wrist in each episode against the turn needed. Unlike the bulb's final yaw, this
+policy turned the wrist in each episode (in world yaw) against the turn needed. Unlike the bulb's final yaw, this
 is the policy's own decision, free of the bulb slipping in the grasp; a policy blind to the cues
 makes the same wrist turn every episode (a small spread across episodes).
 
@@ -82,6 +82,17 @@ def bulb_yaw(paths) -> list:
 
 
 WRIST_JOINT = 5  # the last arm joint turns the tool about its axis: the bulb's yaw while held
+# that axis points down, so a positive joint turn is a negative turn in world yaw (the sense of the turn
+# needed); until session 17 the trace compared the joint's own angle, so a policy turning exactly as
+# needed scored a correlation near -1 (the demos' expert: -0.97), and sessions 12-13's negative
+# correlations were turns partly following the need
+WRIST_YAW_SIGN = -1.0
+
+
+def tool_yaw_turn_deg(wrist_joint_rad) -> np.ndarray:
+    """The tool's turn in world yaw (degrees) since the first of a series of wrist-joint angles."""
+    w = np.asarray(wrist_joint_rad, float)
+    return WRIST_YAW_SIGN * np.degrees(w - w[0])
 
 
 def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int | None = None) -> dict:
@@ -108,7 +119,7 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
     rows = []
     for e in r["per_episode"]:
         k = e["episode"]
-        w = np.degrees(np.array(wrist[k]) - wrist[k][0])
+        w = tool_yaw_turn_deg(wrist[k])
         rows.append({"episode": k, "steps": len(w), "turn_needed_deg": round(-float(np.degrees(yaw0[k])), 1),
                      "wrist_turn_deg": round(float(w[-1]), 1),
                      "final_yaw_error_deg": round(float(np.degrees(e["final"]["yaw_error"])), 1),
