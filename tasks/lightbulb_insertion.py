@@ -21,10 +21,10 @@ Session 12 (README) found the first version, with both yaws drawn over the full 
 cues (a 4 x 6 mm mark, a dark slot in a dark square block), unlearnable: no policy turned the bulb by
 what an episode needed. Session 13 found the second version's expert deciding the whole turn at the
 first step (grasping at half of it), which left too few distinct frames to learn that decision from.
-Revision 3 (the turn after the lift) was no better: a probe could not read the turn from the frames
-before it at 64 px, with 48 or 192 episodes, because the cues were a few pixels in the third view and
-out of the wrist camera's sight until the bulb was over the socket. Revision 4 (session 17) makes the
-cue one a from-scratch CNN can learn: the bulb waits in its holder at the nominal yaw (within
+Revision 3 (the turn after the lift) was no better: no policy aligned, and a probe trained on the frames
+before the turn did not even fit its training frames at 64 px (session 17), the cues being a few pixels
+in the third view and out of the wrist camera's sight until the bulb was over the socket. Revision 4
+(session 17) makes the cue one a from-scratch CNN can learn (the same probe fits it and reads the turn): the bulb waits in its holder at the nominal yaw (within
 BULB_YAW_RANGE), so the turn to make is the socket's yaw alone; the socket shows it by a long pale
 tongue on the table on its key side (TONGUE), and the expert carries the bulb over the socket first and
 turns there, where the wrist camera sees the tongue's angle turn with it until it points ahead.

@@ -27,7 +27,7 @@ sharpening: 0 is the hole's x, 1 its y, in metres).
 A probe that scores like the mean has only said something if it fitted its training frames: from
 scratch this CNN can sit on a plateau where it predicts the mean for many epochs before the loss falls
 (session 17 found the ``--angle`` probe on the lightbulb's first frames at the training loss of the mean
-after 26 epochs, where the same frames probed without ``--angle`` broke through at epoch 4). So the
+after 26 epochs, where the same frames probed without ``--angle`` fit to 0.0002). So the
 result carries ``train_loss``, the last epoch's mean squared error on the training frames in units of
 the target's variance (1.0 is the mean's), and ``fitted`` (below 0.9); an unfitted probe is reported
 as such, not as an unreadable cue.
