@@ -24,10 +24,11 @@ first step (grasping at half of it), which left too few distinct frames to learn
 Revision 3 (the turn after the lift) was no better: no policy aligned, and a probe trained on the frames
 before the turn did not even fit its training frames at 64 px (session 17), the cues being a few pixels
 in the third view and out of the wrist camera's sight until the bulb was over the socket. Revision 4
-(session 17) makes the cue one a from-scratch CNN can learn (the same probe fits it and reads the turn): the bulb waits in its holder at the nominal yaw (within
-BULB_YAW_RANGE), so the turn to make is the socket's yaw alone; the socket shows it by a long pale
-tongue on the table on its key side (TONGUE), and the expert carries the bulb over the socket first and
-turns there, where the wrist camera sees the tongue's angle turn with it until it points ahead.
+(session 17) makes the cue one a from-scratch CNN can learn (the same probe fits it and reads the
+turn): the bulb waits in its holder at the nominal yaw (within BULB_YAW_RANGE), so the turn to make is
+the socket's yaw alone; the socket shows it by a long pale tongue on the table on its key side
+(TONGUE), and the expert carries the bulb over the socket first and turns there, where the wrist
+camera sees the tongue's angle turn with it until it points ahead.
 """
 from __future__ import annotations
 
@@ -252,8 +253,9 @@ def _wrap(a: float) -> float:
 
 class _BulbExpert:
     """Grasp the bulb at the nominal yaw, lift, carry it over the socket, turn it there (the wrist camera
-    sees the socket's tongue), hold it upright, then lower the plug with force feedback: on a force rise without progress,
-    lift a little and try the next yaw/position of a search; once in, push until the light comes on."""
+    sees the socket's tongue), hold it upright, then lower the plug with force feedback: on a force rise
+    without progress, lift a little and try the next yaw/position of a search; once in, push until the
+    light comes on."""
 
     def __init__(self, task: LightbulbInsertion, rng):
         self.t, self.rng = task, rng
