@@ -84,8 +84,8 @@ def bulb_yaw(paths) -> list:
 WRIST_JOINT = 5  # the last arm joint turns the tool about its axis: the bulb's yaw while held
 # that axis points down, so a positive joint turn is a negative turn in world yaw (the sense of the turn
 # needed); until session 17 the trace compared the joint's own angle, so a policy turning exactly as
-# needed scored a correlation near -1 (the demos' expert: -0.97), and sessions 12-13's negative
-# correlations were turns partly following the need
+# needed scored a correlation near -1, and sessions 12-13's negative correlations were turns partly
+# following the need
 WRIST_YAW_SIGN = -1.0
 
 
