@@ -315,7 +315,8 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     assert len(set(round(s) for s in start)) == 4  # the scenes differ: a real test of the turn
 
     def write(name, final_deg):
-        eps = [{"episode": k, "final": {"yaw_error": float(np.radians(f))}} for k, f in enumerate(final_deg)]
+        eps = [{"episode": k, "final": {"yaw_error": float(np.radians(f))}, "failure": "jammed" if k == 3 else None}
+               for k, f in enumerate(final_deg)]
         p = tmp_path / name
         p.write_text(json.dumps({"task": "lightbulb_insertion", "task_revision": LightbulbInsertion.revision,
                                  "policy": name, "seeds": seeds, "per_episode": eps}))
@@ -326,6 +327,7 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     same = [((s + 40.0 + 180.0) % 360.0) - 180.0 for s in start]  # every bulb turned by the same +40 deg
     blind, = bulb_yaw([write("blind.json", same)])
     assert blind["turn_made_deg"] == [40] * 4 and not blind["turn_correlation"] > 0.5
+    assert aligned["jammed_abs_yaw_deg"] == [0.5] and blind["jammed_abs_yaw_deg"] == [round(abs(same[3]), 1)]
     a = np.random.default_rng(0).uniform(-180, 180, 50)
     assert circular_correlation(a, a + 25.0) > 0.999
     (tmp_path / "wb.json").write_text(json.dumps({"task": "whiteboard_erasing", "seeds": [1], "per_episode": [{"episode": 0, "final": {}}]}))
@@ -335,6 +337,26 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     (tmp_path / "old.json").write_text(json.dumps(old))
     assert main([str(tmp_path / "old.json")]) == 2
     assert main([]) == 2
+
+
+def test_socket_contacts_counts_arrivals_and_back_offs(tiny_demos):
+    """Episode 0 meets the socket 1 degree off and goes straight in; episode 1 lands 10 degrees off and
+    is pushed back twice (force above F_BACKOFF, plug not in) before it goes in. A whiteboard dataset is
+    refused by name."""
+    from vitacbullet.analysis.bulb_yaw import demo_contacts, socket_contacts
+    from vitacbullet.errors import VitacError
+
+    episode = [0] * 6 + [1] * 8
+    force = [0, 0, 0.5, 1.0, 1.0, 3.0] + [0, 0.5, 2.0, 0.2, 2.0, 2.0, 0.5, 3.0]
+    depth = [-0.01, -0.005, 0.0, 0.004, 0.01, 0.012] + [-0.01, 0.0, 0.0, -0.001, 0.0, 0.0, 0.005, 0.012]
+    yaw = np.radians([1.0] * 6 + [10.0] * 8)
+    r = socket_contacts(episode, force, depth, yaw)
+    a, b = r["per_episode"]
+    assert (a["arrival_yaw_deg"], a["back_offs"], a["blocked_frames"]) == (1.0, 0, 0)
+    assert (b["arrival_yaw_deg"], b["back_offs"], b["blocked_frames"]) == (10.0, 2, 3)
+    assert r["arrived_outside_fit"] == 1 and r["with_back_off"] == 1 and r["blocked_fraction_of_frames"] == round(3 / 14, 4)
+    with pytest.raises(VitacError, match="not a lightbulb_insertion demo dataset"):
+        demo_contacts(tiny_demos[0])
 
 
 def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_checkpoint, tmp_path):

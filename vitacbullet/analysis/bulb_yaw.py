@@ -18,8 +18,15 @@ policy turned the wrist in each episode (in world yaw) against the turn needed. 
 is the policy's own decision, free of the bulb slipping in the grasp; a policy blind to the cues
 makes the same wrist turn every episode (a small spread across episodes).
 
+``--demos DEMOS`` reads a demo dataset instead: what the expert's episodes show at the socket. For each
+demo, the yaw error the plug met the socket with, and how often the expert backed off and searched (the
+socket pushing back above F_BACKOFF with the plug not in). A policy can only learn to recover from
+arrivals its demos recover from: if nearly every demo lands within the 5-degree fit, the demos hold
+almost no example of a yaw search.
+
     python -m vitacbullet.analysis.bulb_yaw RESULTS.json [...] [--frames OUT.png --seed S --steps 40 120]
     python -m vitacbullet.analysis.bulb_yaw --trace RUN --episodes 6
+    python -m vitacbullet.analysis.bulb_yaw --demos DEMOS [--out OUT.json]
 """
 from __future__ import annotations
 
@@ -75,10 +82,57 @@ def bulb_yaw(paths) -> list:
                      "mean_abs_initial_deg": round(float(np.abs(start).mean()), 1),
                      "mean_abs_final_deg": round(float(np.abs(final).mean()), 1),
                      "final_within_tolerance": int((np.abs(final) < ALIGN_YAW_DEG).sum()),
+                     # a jam holds the plug where it met the socket: its final yaw is the arrival's
+                     "jammed_abs_yaw_deg": sorted(round(abs(f), 1) for f, e in zip(final, eps)
+                                                  if e.get("failure") == "jammed"),
                      "turn_correlation": round(circular_correlation(made, needed), 3),
                      "turn_needed_deg": [round(float(x)) for x in needed],
                      "turn_made_deg": [round(float(x)) for x in made]})
     return rows
+
+
+TOUCH_N = 0.3  # N: the socket's push-back above this is a touch (the expert stops uprighting there)
+
+
+def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
+    """Per episode: the yaw error (degrees) at the first touch of the socket, and the expert's back-offs
+    (onsets of a push-back above F_BACKOFF with the plug less than 2 mm in, the expert's own search
+    trigger). Arrays are per frame, frames in episode order (a demo dataset's privileged entries)."""
+    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, F_BACKOFF
+
+    episode, f, d, y = (np.asarray(x, float).reshape(len(episode), -1)[:, 0]
+                        for x in (episode, socket_force, depth, yaw_error))
+    rows = []
+    for e in np.unique(episode):
+        m = episode == e
+        blocked = (f[m] > F_BACKOFF) & (d[m] < 0.002)
+        touch = np.flatnonzero(f[m] > TOUCH_N)
+        rows.append({"episode": int(e), "frames": int(m.sum()),
+                     "arrival_yaw_deg": round(float(np.degrees(y[m][touch[0]])), 1) if len(touch) else None,
+                     "back_offs": int((blocked & ~np.r_[False, blocked[:-1]]).sum()), "blocked_frames": int(blocked.sum())})
+    arrived = [abs(r["arrival_yaw_deg"]) for r in rows if r["arrival_yaw_deg"] is not None]
+    return {"episodes": len(rows), "touched": len(arrived),
+            "arrival_abs_yaw_deg_median": round(float(np.median(arrived)), 1) if arrived else None,
+            "arrival_abs_yaw_deg_max": round(float(np.max(arrived)), 1) if arrived else None,
+            "arrived_outside_fit": int(sum(a >= ALIGN_YAW_DEG for a in arrived)),
+            "with_back_off": sum(r["back_offs"] > 0 for r in rows),
+            "blocked_fraction_of_frames": round(sum(r["blocked_frames"] for r in rows) / max(len(f), 1), 4),
+            "per_episode": rows}
+
+
+def demo_contacts(data) -> dict:
+    """``socket_contacts`` of a lightbulb demo dataset's privileged entries."""
+    from vitacbullet.data.dataset import load_dataset
+    from vitacbullet.errors import VitacError
+
+    td, meta = load_dataset(data)
+    need = ("socket_force", "insertion_depth", "yaw_error")
+    if meta.get("task") != "lightbulb_insertion" or any(("privileged", k) not in td.keys(True) for k in need):
+        raise VitacError(f"{data} is not a lightbulb_insertion demo dataset with privileged "
+                         f"{', '.join(need)}; pass the --out of `vitacbullet demos --task lightbulb_insertion`")
+    p = td["privileged"]
+    out = socket_contacts(td["episode"].numpy(), *(p[k].numpy() for k in need))
+    return {"data": str(data), "task_revision": meta.get("task_revision"), **out}
 
 
 WRIST_JOINT = 5  # the last arm joint turns the tool about its axis: the bulb's yaw while held
@@ -177,13 +231,17 @@ def main(argv=None) -> int:
     p.add_argument("--resolutions", type=int, nargs="+", default=[64, 224])
     p.add_argument("--trace", default=None, metavar="RUN", help="re-run this checkpoint and record its wrist turns")
     p.add_argument("--episodes", type=int, default=6, help="episodes of --trace")
-    p.add_argument("--out", default=None, help="write the --trace result to this JSON file")
+    p.add_argument("--demos", default=None, metavar="DEMOS", help="report how the demos met the socket")
+    p.add_argument("--out", default=None, help="write the --trace or --demos result to this JSON file")
     a = p.parse_args(argv)
     from vitacbullet.errors import VitacError, run_script
 
     def report():
-        if not a.results and not a.frames and not a.trace:
-            raise VitacError("nothing to do: pass lightbulb results.json files, --frames OUT.png and/or --trace RUN")
+        if not a.results and not a.frames and not a.trace and not a.demos:
+            raise VitacError("nothing to do: pass lightbulb results.json files, --frames OUT.png, --trace RUN "
+                             "and/or --demos DEMOS")
+        if a.trace and a.demos and a.out:
+            raise VitacError("--out holds one result: run --trace and --demos separately")
         for row in bulb_yaw(a.results):
             print(row)
         if a.frames:
@@ -192,6 +250,10 @@ def main(argv=None) -> int:
             from vitacbullet.analysis import print_json
 
             print_json(wrist_trace(a.trace, a.episodes), a.out)
+        if a.demos:
+            from vitacbullet.analysis import print_json
+
+            print_json(demo_contacts(a.demos), a.out)
 
     return run_script(report, "bulb_yaw")
 
