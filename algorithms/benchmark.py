@@ -21,6 +21,7 @@ from pathlib import Path
 
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.tasks import check_task_revision, task_class
 
 TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
 ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
@@ -123,13 +124,13 @@ class Benchmark:
         write_json_atomic(self.out / "settings.json", settings)
 
     # ---------------------------------------------------------------- cells
-    def _cell(self, path: Path, fn):
+    def _cell(self, path: Path, fn, task: str):
         marker = path / "cell.json"
         if marker.exists():
-            return read_json(marker, "benchmark cell")
+            return _finished_cell(marker, task)
         t = time.time()
         result = fn(path)
-        rec = {"seconds": round(time.time() - t, 1), "result": result}
+        rec = {"seconds": round(time.time() - t, 1), "result": result, "task_revision": task_class(task).revision}
         write_json_atomic(marker, rec)
         return rec
 
@@ -148,7 +149,7 @@ class Benchmark:
                                 env_kwargs=s["env_kwargs"], progress=self.progress).run()
             return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
 
-        self._cell(path, run)
+        self._cell(path, run, task)
         return path
 
     def demos_for(self, task: str, method: str) -> Path:
@@ -177,7 +178,7 @@ class Benchmark:
                       options=dict(options), seed=self.seed, progress=self.progress, position=self.position)
             return {**{k: s[k] for k in ("steps_done", "val") if k in s}, "threads": self.threads}
 
-        self._cell(path, run)
+        self._cell(path, run, task)
         return path
 
     def evaluate(self, task, method, lighting, variation) -> dict:
@@ -192,7 +193,7 @@ class Benchmark:
                          progress=self.progress, max_steps=self.max_steps, position=self.position)
             return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
 
-        return self._cell(path, run)
+        return self._cell(path, run, task)
 
     # ---------------------------------------------------------------- the whole run
     def run(self, report_only: bool = False) -> dict:
@@ -262,7 +263,7 @@ class Benchmark:
                 if not marker.exists():  # only with report_only: a cell not run (yet)
                     rep.setdefault("missing", []).append([name, task, method, lighting, variation])
                     continue
-                rec = read_json(marker, "benchmark cell")["result"]
+                rec = _finished_cell(marker, task)["result"]
                 row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
                        "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
                        "failures": rec["failures"]}
@@ -276,6 +277,33 @@ class Benchmark:
         rep["demos"] = demos
         rep["cell_seconds_total"] = round(cell_seconds, 1)
         return rep
+
+
+def _finished_cell(marker: Path, task: str) -> dict:
+    """A finished cell's record, refused if it was made with another revision of the task's scene: a
+    resumed benchmark must not put an old scene's result in a table beside new ones (nor train on its
+    demos). The revision is in ``cell.json`` since session 18; older cells are read from what they made
+    (demo or evaluation metadata, a checkpoint's config; no revision there = revision 1)."""
+    rec = read_json(marker, "benchmark cell")
+    rev = rec.get("task_revision") if isinstance(rec, dict) else None
+    if rev is None:
+        rev = _made_revision(marker.parent)
+    if rev is not None:
+        check_task_revision(task, rev, f"benchmark cell {marker.parent}",
+                            "use a new --out for the new revision (or move that cell away to run it again)")
+    return rec
+
+
+def _made_revision(path: Path):
+    """The task revision in what a pre-session-18 cell made, or None if nothing it made is there."""
+    for name in ("meta.json", "results.json"):
+        if (path / name).exists():
+            return read_json(path / name, "benchmark cell output").get("task_revision", 1)
+    from vitacbullet.algorithms.checkpoint import has_checkpoint, read_config, resolve_checkpoint
+
+    if has_checkpoint(path):
+        return read_config(resolve_checkpoint(path)).get("data", {}).get("task_revision", 1)
+    return None
 
 
 # ---------------------------------------------------------------- parallel jobs

@@ -18,7 +18,7 @@ def test_plan_covers_the_paper_tables():
         plan(methods=["gpt"])
 
 
-def test_tiny_benchmark_runs_and_resumes(tmp_path):
+def test_tiny_benchmark_runs_and_resumes(tmp_path, monkeypatch):
     kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["tactile_act"], demo_episodes=1,
               tables=["table1", "robustness"], steps=2, max_steps=3, progress=False)
     rep = Benchmark(tmp_path, **kw).run()
@@ -49,6 +49,22 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path):
     assert not (tmp_path / "runs" / "whiteboard_erasing" / "vitacmotor").exists()
     assert ["table1", "whiteboard_erasing", "vitacmotor", "none", "none"] in rep3["missing"]
     assert rep3["table1"] == rep["table1"] and "Cells not run" in (tmp_path / "benchmark.md").read_text()
+    # the task's scene changes (a new revision): its finished cells are refused, not reported as results
+    from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing
+
+    assert json.loads(marker.read_text())["task_revision"] == WhiteboardErasing.revision
+    monkeypatch.setattr(WhiteboardErasing, "revision", WhiteboardErasing.revision + 1)
+    for report_only in (False, True):
+        with pytest.raises(VitacError, match="benchmark cell .* was made with revision .*new --out"):
+            Benchmark(tmp_path, resume=True, **kw).run(report_only=report_only)
+    # a cell from before cell.json held the revision: read from what it made (its results.json)
+    rec = json.loads(marker.read_text())
+    rec.pop("task_revision")
+    marker.write_text(json.dumps(rec))
+    with pytest.raises(VitacError, match="was made with revision"):
+        Benchmark(tmp_path, resume=True, **kw).run(report_only=True)
+    monkeypatch.undo()
+    assert Benchmark(tmp_path, resume=True, **kw).run(report_only=True)["table1"] == rep["table1"]
 
 
 def test_cumulative_cells_get_their_own_flow_demos(tmp_path):
