@@ -65,6 +65,7 @@ CLICK_STEPS = 3
 F_JAM = 6.0  # N held for JAM_STEPS control steps with the plug not in: jammed
 JAM_STEPS = 5
 F_BACKOFF = 1.5  # N, the expert lifts and searches above this when the plug makes no progress
+NOT_IN = 0.002  # m: a plug less than this below the socket's top is not in (for the jam and the back-off)
 ALIGN_YAW_DEG = 5.0  # the plug fits the slot within this yaw error: the align_with_socket stage
 YAW_RANGE = np.radians(45)  # the socket starts within this of yaw 0
 BULB_YAW_RANGE = np.radians(3)  # the bulb waits in its holder within this of yaw 0 (revision 4)
@@ -193,7 +194,7 @@ class LightbulbInsertion(Task):
         if not self.lit and self.click >= CLICK_STEPS:
             self.lit = True
             self.rig.c.changeVisualShape(self.bulb, -1, rgbaColor=list(LIT_RGBA))
-        self.jam = self.jam + 1 if self.force > F_JAM and self.depth() < 0.002 else 0
+        self.jam = self.jam + 1 if self.force > F_JAM and self.depth() < NOT_IN else 0
         if self.failure is None and self.jam >= JAM_STEPS:
             self.failure = "jammed"
         if self.failure is None and self._dropped():
@@ -350,7 +351,7 @@ class _BulbExpert:
                 _, rel, _ = t.in_hand()
                 self.yaw, dyaw = _wrap(t.socket_yaw - rel - self.yaw_noise), 0.0
                 continue
-            elif t.force > F_BACKOFF and t.depth() < 0.002:  # on the socket's top: no progress
+            elif t.force > F_BACKOFF and t.depth() < NOT_IN:  # on the socket's top: no progress
                 z = SOCKET_TOP + 0.0015
                 dyaw, dxy = next(search, (0.0, np.zeros(2)))
                 # the bulb may have turned in the grasp when it landed: estimate its yaw again

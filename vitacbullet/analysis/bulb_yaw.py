@@ -98,14 +98,14 @@ def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
     """Per episode: the yaw error (degrees) at the first touch of the socket, and the expert's back-offs
     (onsets of a push-back above F_BACKOFF with the plug less than 2 mm in, the expert's own search
     trigger). Arrays are per frame, frames in episode order (a demo dataset's privileged entries)."""
-    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, F_BACKOFF
+    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, F_BACKOFF, NOT_IN
 
-    episode, f, d, y = (np.asarray(x, float).reshape(len(episode), -1)[:, 0]
-                        for x in (episode, socket_force, depth, yaw_error))
+    n = len(episode)
+    episode, f, d, y = (np.asarray(x, float).reshape(n, -1)[:, 0] for x in (episode, socket_force, depth, yaw_error))
     rows = []
     for e in np.unique(episode):
         m = episode == e
-        blocked = (f[m] > F_BACKOFF) & (d[m] < 0.002)
+        blocked = (f[m] > F_BACKOFF) & (d[m] < NOT_IN)  # the expert's own search trigger
         touch = np.flatnonzero(f[m] > TOUCH_N)
         rows.append({"episode": int(e), "frames": int(m.sum()),
                      "arrival_yaw_deg": round(float(np.degrees(y[m][touch[0]])), 1) if len(touch) else None,
@@ -237,6 +237,8 @@ def main(argv=None) -> int:
     from vitacbullet.errors import VitacError, run_script
 
     def report():
+        from vitacbullet.analysis import print_json
+
         if not a.results and not a.frames and not a.trace and not a.demos:
             raise VitacError("nothing to do: pass lightbulb results.json files, --frames OUT.png, --trace RUN "
                              "and/or --demos DEMOS")
@@ -247,12 +249,8 @@ def main(argv=None) -> int:
         if a.frames:
             print("wrote", cue_frames(a.frames, a.seed, tuple(a.steps), tuple(a.resolutions)))
         if a.trace:
-            from vitacbullet.analysis import print_json
-
             print_json(wrist_trace(a.trace, a.episodes), a.out)
         if a.demos:
-            from vitacbullet.analysis import print_json
-
             print_json(demo_contacts(a.demos), a.out)
 
     return run_script(report, "bulb_yaw")
