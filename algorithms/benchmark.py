@@ -95,7 +95,7 @@ class Benchmark:
     def __init__(self, out, preset: str = "cpu", episodes: int = 15, tasks=None, methods=None, tables=None,
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
-                 jobs: int = 1):
+                 jobs: int = 1, expert_options: dict | None = None):
         check_choice("preset", preset, DEMO_SETTINGS)
         if int(jobs) < 1 or int(workers) < 1:
             raise VitacError("--jobs and --workers must be at least 1")
@@ -110,8 +110,11 @@ class Benchmark:
         self.cells = plan(tasks, methods, tables)
         if not self.cells:
             raise VitacError("nothing to run: the chosen --tasks/--methods/--tables share no table cell")
+        self.expert_options = self._check_expert_options(dict(expert_options or {}))
         settings = {"preset": preset, "episodes": self.episodes, "steps": steps, "seed": seed,
                     "demo_episodes": demo_episodes, "max_steps": max_steps}
+        if self.expert_options:  # only when set, so that benchmarks from before the option still resume
+            settings["expert_options"] = self.expert_options
         if (self.out / "settings.json").exists():
             if not resume:
                 raise VitacError(f"{self.out} holds a benchmark already; pass --resume to continue it "
@@ -122,6 +125,28 @@ class Benchmark:
                                  "--preset/--episodes/--steps/--seed or a new --out")
         self.out.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.out / "settings.json", settings)
+
+    def _check_expert_options(self, options: dict) -> dict:
+        """``--expert-option NAME=VALUE`` applies to each planned task whose expert has NAME; one that no
+        planned task's expert has is an error (a typo must not silently record the usual demos)."""
+        from vitacbullet.envs.base import check_expert_options
+        from vitacbullet.tasks import make_task
+
+        tasks = sorted({c[0] for cs in self.cells.values() for c in cs})
+        for name in options:
+            owners = [t for t in tasks if name in task_class(t).expert_options]
+            if not owners:
+                raise VitacError(f"--expert-option {name}: no chosen task's expert has it ({', '.join(tasks)})")
+            for t in owners:
+                check_expert_options(make_task(t), t, {name: options[name]})
+        return {k: float(v) for k, v in options.items()}
+
+    def demo_env_kwargs(self, task: str) -> dict:
+        kw = dict(DEMO_SETTINGS[self.preset]["env_kwargs"])
+        mine = {k: v for k, v in self.expert_options.items() if k in task_class(task).expert_options}
+        if mine:
+            kw["expert_options"] = mine
+        return kw
 
     # ---------------------------------------------------------------- cells
     def _cell(self, path: Path, fn, task: str):
@@ -146,7 +171,7 @@ class Benchmark:
 
         def run(p):
             meta = DemoRecorder(task, n, p, seed=self.seed, workers=self.workers, resume=True, flows=flows,
-                                env_kwargs=s["env_kwargs"], progress=self.progress).run()
+                                env_kwargs=self.demo_env_kwargs(task), progress=self.progress).run()
             return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
 
         self._cell(path, run, task)

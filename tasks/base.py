@@ -24,6 +24,9 @@ class Task:
     # are no longer comparable; recorded in meta.json, the checkpoint config and results.json, and
     # training and evaluation refuse a mismatch (counted from session 12: the boards before are not)
     revision: int = 1
+    # the expert's own numeric settings, {name: (low, high)}, passed to ``expert(rng, **options)``
+    # (``vitacbullet demos --expert-option NAME=VALUE``); none by default
+    expert_options: dict = {}
 
     def load(self, rig) -> None:
         """Create the scene's bodies once (the env reuses them across episodes)."""

@@ -74,6 +74,9 @@ BULB_YAW_RANGE = np.radians(3)  # the bulb waits in its holder within this of ya
 TONGUE = (0.006, 0.03, 0.0005)
 TONGUE_RGBA = (0.95, 0.85, 0.3, 1.0)
 HOVER_TURN = 0.035  # the expert's turn rate over the socket (rad per control step)
+# how far the expert's first turn is off in its off-fit demos (degrees, either sign): the range of the yaw
+# errors the policies' plugs met the socket with when they jammed (5-30 degrees in 26 of 32 jams, session 18)
+OFF_FIT_DEG = (6.0, 25.0)
 KEY_RGBA = (0.12, 0.1, 0.1, 1.0)  # the key stripe on the (pale) bulb's top: dark
 SOCKET_KEY_RGBA = (0.92, 0.92, 0.88, 1.0)  # the key stripe on the (dark) socket's top: pale
 
@@ -88,6 +91,7 @@ class LightbulbInsertion(Task):
     # 3: the expert grasps at the nominal yaw and makes the whole turn after the lift (session 13)
     # 4: the bulb at the nominal yaw, the socket's tongue, the turn made over the socket (session 17)
     revision = 4
+    expert_options = {"off_fit_share": (0.0, 1.0)}  # demos, not the scene: the revision stays (session 19)
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -244,8 +248,12 @@ class LightbulbInsertion(Task):
                 "socket_pose": np.array([*self.socket_xy, self.socket_yaw], np.float32)}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng):
-        return _BulbExpert(self, rng)
+    def expert(self, rng, off_fit_share: float = 0.0):
+        """The demonstrator. ``off_fit_share``: the share of episodes (drawn per episode) in which its first
+        turn misjudges the socket's yaw by OFF_FIT_DEG, so that the plug meets the socket off the fit and the
+        demo shows the recovery (back off, look again, turn, retry) that the policies' jams need (session 19).
+        At 0 (the default) the expert and its random draws are those of revision 4."""
+        return _BulbExpert(self, rng, off_fit_share)
 
 
 def _wrap(a: float) -> float:
@@ -258,7 +266,7 @@ class _BulbExpert:
     without progress, lift a little and try the next yaw/position of a search; once in, push until the
     light comes on."""
 
-    def __init__(self, task: LightbulbInsertion, rng):
+    def __init__(self, task: LightbulbInsertion, rng, off_fit_share: float = 0.0):
         self.t, self.rng = task, rng
         self.speed = float(rng.uniform(0.7, 1.0))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
@@ -266,7 +274,18 @@ class _BulbExpert:
         self.xy_noise = rng.normal(0, 0.0004, 2)
         self.f_push = float(rng.uniform(3.2, 4.2))
         self.tip_local = None
+        # the off-fit demos' extra error, from a child stream so that the draws above (and so every demo of
+        # off_fit_share=0) stay those of revision 4; it lasts until the plug is felt resting on the socket
+        self.misjudge = 0.0
+        if off_fit_share > 0:
+            sub = rng.spawn(1)[0]
+            off, sign, size = sub.random() < off_fit_share, sub.choice((-1.0, 1.0)), sub.uniform(*OFF_FIT_DEG)
+            self.misjudge = float(sign * np.radians(size)) if off else 0.0
         self.plan = self._plan()
+
+    def _estimate(self) -> float:
+        """The tool yaw that puts the bulb's key on the socket's, as the expert judges it."""
+        return _wrap(self.t.socket_yaw - self.t.in_hand()[1] - self.yaw_noise - self.misjudge)
 
     def _plan(self):
         t, m, rng = self.t, self.mover, self.rng
@@ -287,8 +306,7 @@ class _BulbExpert:
         hover = self.socket + np.array([0, 0, 0.012])
         self.yaw = yaw
         yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), yaw, 0.0)
-        _, rel, _ = t.in_hand()
-        self.yaw = _wrap(t.socket_yaw - rel - self.yaw_noise)
+        self.yaw = self._estimate()
         n = max(int(np.ceil(abs(self.yaw - yaw) / (HOVER_TURN * self.speed))), 1)
         for i in range(1, n + 1):
             yield m._action(yaw + (self.yaw - yaw) * i / n, 0.0)
@@ -296,8 +314,7 @@ class _BulbExpert:
         yield from m.glide(self._tcp_for_tip(hover), self.yaw, 0.0, speed=0.06 * self.speed)
         # the bulb may have turned in the grasp on the way: measure again and correct, upright
         for _ in range(3):
-            _, rel, _ = t.in_hand()
-            self.yaw = _wrap(t.socket_yaw - rel - self.yaw_noise)
+            self.yaw = self._estimate()
             for _ in range(5):
                 self._upright(0.3)
                 m.target = self._tcp_for_tip(hover)
@@ -348,14 +365,24 @@ class _BulbExpert:
                 for _ in range(8):
                     m.target = self._tcp_for_tip(np.array([*(self.socket[:2] + dxy), z]))
                     yield m._action(self.yaw + dyaw, 0.0)
-                _, rel, _ = t.in_hand()
-                self.yaw, dyaw = _wrap(t.socket_yaw - rel - self.yaw_noise), 0.0
+                self.yaw, dyaw = self._estimate(), 0.0
+                continue
+            elif t.force > F_BACKOFF and t.depth() < NOT_IN and self.misjudge:  # off the fit: look again
+                # an off-fit demo's recovery: lift clear of the socket's top, judge the turn again (now with
+                # the ordinary error) and make it at the hover's rate, then lower again; the search restarts
+                self.misjudge, dyaw, dxy, search = 0.0, 0.0, np.zeros(2), self._search_points()
+                z = SOCKET_TOP + 0.003
+                old, self.yaw = self.yaw, self._estimate()
+                n = max(int(np.ceil(abs(_wrap(self.yaw - old)) / (HOVER_TURN * self.speed))), 1)
+                for i in range(1, n + 5):
+                    m.target = self._tcp_for_tip(np.array([*self.socket[:2], z]))
+                    yield m._action(old + _wrap(self.yaw - old) * min(i / n, 1.0), 0.0)
                 continue
             elif t.force > F_BACKOFF and t.depth() < NOT_IN:  # on the socket's top: no progress
                 z = SOCKET_TOP + 0.0015
                 dyaw, dxy = next(search, (0.0, np.zeros(2)))
                 # the bulb may have turned in the grasp when it landed: estimate its yaw again
-                self.yaw = _wrap(t.socket_yaw - t.in_hand()[1] - self.yaw_noise)
+                self.yaw = self._estimate()
                 for _ in range(3):
                     m.target = self._tcp_for_tip(np.array([*(self.socket[:2] + dxy), z]))
                     yield m._action(self.yaw + dyaw, 0.0)

@@ -24,15 +24,19 @@ def add_arguments(p):
     p.add_argument("--resume", action="store_true")
     p.add_argument("--report-only", action="store_true",
                    help="only rebuild the tables from the finished cells in --out (implies --resume)")
+    p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="a setting of the experts that record the demos, for each chosen task whose expert has it "
+                        "(as for `vitacbullet demos`; e.g. off_fit_share=0.5 on lightbulb_insertion)")
     p.add_argument("--no-progress", action="store_true")
 
 
 def run(args) -> int:
     from vitacbullet.algorithms.benchmark import Benchmark
+    from vitacbullet.commands.demos import parse_expert_options
 
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
-                  seed=args.seed, jobs=args.jobs,
+                  seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps)
     b.run(report_only=args.report_only)
     print((args.out / "benchmark.md").read_text())

@@ -21,6 +21,9 @@ def add_arguments(p):
     p.add_argument("--action-noise", type=float, default=0.0, metavar="RAD",
                    help="DART-style noise injection: perturb the executed joint targets by correlated noise of "
                         "this std (rad) while recording the expert's clean actions (default 0: off)")
+    p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="a setting of the task's own expert, repeatable (lightbulb_insertion: off_fit_share=P, "
+                        "the share of demos whose expert first misjudges the turn and recovers; default none)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -36,7 +39,29 @@ def env_kwargs_from(args) -> dict:
         from vitacbullet.envs.base import check_action_noise
 
         kw["action_noise"] = check_action_noise(args.action_noise)  # before anything is written to --out
+    if getattr(args, "expert_option", None):
+        from vitacbullet.envs.base import check_expert_options
+        from vitacbullet.tasks import make_task
+
+        kw["expert_options"] = check_expert_options(make_task(args.task), args.task,
+                                                    parse_expert_options(args.expert_option))
     return kw
+
+
+def parse_expert_options(items) -> dict:
+    """``NAME=VALUE`` strings (``--expert-option``) to {name: number}, before anything is written."""
+    from vitacbullet.errors import VitacError
+
+    opts = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            opts[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise VitacError(f"--expert-option {item!r}: write NAME=VALUE with a number, e.g. off_fit_share=0.5")
+    return opts
 
 
 def run(args) -> int:

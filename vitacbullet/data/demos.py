@@ -277,6 +277,7 @@ class DemoRecorder:
                                and k not in ("action", "episode", "step")),
             "flows": self.flows,
             "action_noise": self.env_kwargs.get("action_noise", 0.0),  # DART noise on executed actions (rad)
+            "expert_options": self.env_kwargs.get("expert_options", {}),  # the task expert's own settings
             "expert_success_rate": succ / len(considered), "attempted": len(considered),
             "kept": len(kept), "kept_attempts": kept, "failures": fails,
             "episode_lengths": [int((data["episode"] == i).sum()) for i in range(len(kept))],

@@ -30,13 +30,28 @@ def check_action_noise(action_noise) -> float:
     return float(action_noise)
 
 
+def check_expert_options(task_obj, task: str, options) -> dict:
+    """A task's own expert settings (``vitacbullet demos --expert-option NAME=VALUE``): each must be one
+    of the task's ``expert_options`` and a number in its range, else a clear error."""
+    options, known = dict(options or {}), task_obj.expert_options
+    for name, value in options.items():
+        if name not in known:
+            raise VitacError(f"{task}'s expert has no option {name!r}; "
+                             + (f"choose from {', '.join(known)}" if known else "it takes none"))
+        lo, hi = known[name]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+            raise VitacError(f"expert option {name} must be a number in [{lo}, {hi}], got {value!r}")
+    return {k: float(v) for k, v in options.items()}
+
+
 class VitacEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
     def __init__(self, task: str = "whiteboard_erasing", lighting: str = "none", variation: str = "none",
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
                  max_steps: int | None = None, sensor: str | None = None, expert: bool | str = False,
-                 render_mode: str | None = "rgb_array", action_noise: float = 0.0):
+                 render_mode: str | None = "rgb_array", action_noise: float = 0.0,
+                 expert_options: dict | None = None):
         from vitacbullet.tasks import make_task
 
         check_choice("lighting mode", lighting, LIGHTING_MODES)
@@ -50,6 +65,7 @@ class VitacEnv(gym.Env):
             raise VitacError(f"expert must be True, False or 'blind', got {expert!r}")
         if expert == "blind" and "blind" not in inspect.signature(self.task.expert).parameters:
             raise VitacError(f"{task} has no touch-blind expert (only whiteboard_erasing has one); drop 'blind'")
+        self.expert_options = check_expert_options(self.task, task, expert_options)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
         self.action_noise = check_action_noise(action_noise)
@@ -91,7 +107,7 @@ class VitacEnv(gym.Env):
         self.rig.reset_sensors(rng_sensor)
         self._t = 0
         blind = {"blind": True} if self.expert_on == "blind" else {}
-        self._expert = self.task.expert(rng_expert, **blind) if self.expert_on else None
+        self._expert = self.task.expert(rng_expert, **blind, **self.expert_options) if self.expert_on else None
         if self.action_noise > 0:  # its own stream, spawned only when used: noise-free episodes are unchanged
             self._noise_rng, = self.np_random.spawn(1)
             self._noise = np.zeros(len(self.rig.arms) * ARM_DOF)
