@@ -116,3 +116,19 @@ def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
 def test_jobs_must_be_positive(tmp_path):
     with pytest.raises(VitacError, match="--jobs"):
         Benchmark(tmp_path, preset="tiny", jobs=0)
+
+
+def test_expert_options_reach_only_the_tasks_whose_expert_has_them(tmp_path):
+    """``--expert-option`` goes into the demos of each chosen task whose expert has it, is part of the
+    settings a resume must match, and one that no chosen task's expert has is an error, not ignored."""
+    kw = dict(preset="tiny", tasks=["whiteboard_erasing", "lightbulb_insertion"], tables=["table1"], methods=["act"])
+    b = Benchmark(tmp_path, expert_options={"off_fit_share": 0.5}, **kw)
+    assert b.demo_env_kwargs("lightbulb_insertion")["expert_options"] == {"off_fit_share": 0.5}
+    assert "expert_options" not in b.demo_env_kwargs("whiteboard_erasing")
+    assert json.loads((tmp_path / "settings.json").read_text())["expert_options"] == {"off_fit_share": 0.5}
+    with pytest.raises(VitacError, match="--resume"):
+        Benchmark(tmp_path, resume=True, **kw)  # the same run without the option is another run
+    with pytest.raises(VitacError, match="no chosen task's expert has it"):
+        Benchmark(tmp_path / "b", preset="tiny", tasks=["whiteboard_erasing"], expert_options={"off_fit_share": 0.5})
+    with pytest.raises(VitacError, match=r"in \[0.0, 1.0\]"):
+        Benchmark(tmp_path / "c", preset="tiny", tasks=["lightbulb_insertion"], expert_options={"off_fit_share": -1})

@@ -109,3 +109,10 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "action_noise must be" in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "y").exists()  # refused before anything was written
+    for task, option, says in (("lightbulb_insertion", "off_fit_share=2", "must be a number in [0.0, 1.0]"),
+                               ("lightbulb_insertion", "off_fit_share", "write NAME=VALUE"),
+                               ("tube_collection", "off_fit_share=0.5", "has no option 'off_fit_share'")):
+        r = subprocess.run([sys.executable, "-m", "vitacbullet.cli", "demos", "--task", task, "--episodes", "1",
+                            "--out", str(tmp_path / "z"), "--expert-option", option], capture_output=True, text=True)
+        assert r.returncode == 2 and says in r.stderr and "Traceback" not in r.stderr, (option, r.stderr)
+        assert not (tmp_path / "z").exists()

@@ -339,6 +339,36 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     assert main([]) == 2
 
 
+def test_off_fit_demos_meet_the_socket_off_the_fit_and_recover():
+    """off_fit_share=1: the expert's first turn is 6-25 degrees off, so the plug lands on the socket's top
+    outside the fit; it backs off, turns to its ordinary estimate and still lights the bulb. A share below 1
+    leaves the episodes it does not pick exactly as the default expert plays them (no draw of theirs moved)."""
+    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, OFF_FIT_DEG
+
+    env = VitacEnv("lightbulb_insertion", expert=True, expert_options={"off_fit_share": 1.0}, **SMALL)
+    obs, info = env.reset(seed=0)
+    assert OFF_FIT_DEG[0] <= abs(np.degrees(env._expert.misjudge)) <= OFF_FIT_DEG[1]
+    met = None
+    for _ in range(env.max_steps):
+        obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+        if met is None and env.task.force > 0.3:
+            met = abs(np.degrees(env.task.yaw_error()))
+        if term or trunc:
+            break
+    assert met is not None and met > ALIGN_YAW_DEG + 1  # it really arrived off the fit
+    assert info["success"] and env._expert.misjudge == 0.0  # ... and recovered
+
+    plain = VitacEnv("lightbulb_insertion", expert=True, **SMALL)
+    half = VitacEnv("lightbulb_insertion", expert=True, expert_options={"off_fit_share": 0.5}, **SMALL)
+    seed = next(s for s in range(20) if half.reset(seed=s) and half._expert.misjudge == 0.0)
+    _, a = plain.reset(seed=seed)
+    _, b = half.reset(seed=seed)
+    for _ in range(60):
+        assert np.array_equal(a["privileged"]["expert_action"], b["privileged"]["expert_action"])
+        a = plain.step(a["privileged"]["expert_action"])[-1]
+        b = half.step(b["privileged"]["expert_action"])[-1]
+
+
 def test_socket_contacts_counts_arrivals_and_back_offs(tiny_demos):
     """Episode 0 meets the socket 1 degree off and goes straight in; episode 1 lands 10 degrees off and
     is pushed back twice (force above F_BACKOFF, plug not in) before it goes in. A whiteboard dataset is
