@@ -385,6 +385,10 @@ def test_socket_contacts_counts_arrivals_and_back_offs(tiny_demos):
     assert (a["arrival_yaw_deg"], a["back_offs"], a["blocked_frames"]) == (1.0, 0, 0)
     assert (b["arrival_yaw_deg"], b["back_offs"], b["blocked_frames"]) == (10.0, 2, 3)
     assert r["arrived_outside_fit"] == 1 and r["with_back_off"] == 1 and r["blocked_fraction_of_frames"] == round(3 / 14, 4)
+    assert (a["lifted_after_block"], b["lifted_after_block"], r["lifted_after_block"]) == (False, True, 1)
+    # a policy's jam: blocked, then pressing on (or only easing off without coming free) never backs off
+    jam = socket_contacts([0] * 5, [0.5, 2.0, 4.0, 6.5, 0.8], [0.0, 0.0005, 0.0005, 0.0006, -0.0008], np.radians([12.0] * 5))
+    assert jam["per_episode"][0]["lifted_after_block"] is False and jam["with_back_off"] == 1
     with pytest.raises(VitacError, match="not a lightbulb_insertion demo dataset"):
         demo_contacts(tiny_demos[0])
 
@@ -416,6 +420,8 @@ def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_check
     for t, e in zip(tr["per_episode"], ev["per_episode"]):
         assert t["final_yaw_error_deg"] == pytest.approx(np.degrees(e["final"]["yaw_error"]), abs=0.06)
         assert len(t["wrist_deg_every_4"]) == -(-t["steps"] // 4) and t["wrist_deg_every_4"][0] == 0
+        assert t["lifted_after_block"] is False and t["blocked_frames"] == 0  # 12 steps: nowhere near the socket
+    assert tr["contacts"]["episodes"] == 3 and tr["contacts"]["touched"] == 0
     with pytest.raises(VitacError, match="needs a lightbulb_insertion checkpoint"):
         wrist_trace(tiny_checkpoint, 1)  # a whiteboard checkpoint
 

@@ -16,7 +16,10 @@ wrist views at a few steps, at each ``--resolutions`` size (the ``cpu`` preset's
 policy noise as ``vitacbullet eval``, nominal conditions) and records the wrist joint: how far the
 policy turned the wrist in each episode (in world yaw) against the turn needed. Unlike the bulb's final yaw, this
 is the policy's own decision, free of the bulb slipping in the grasp; a policy blind to the cues
-makes the same wrist turn every episode (a small spread across episodes).
+makes the same wrist turn every episode (a small spread across episodes). It also scores how the
+policy's plugs met the socket, as ``--demos`` scores the expert's: the yaw at the first touch, the frames
+blocked (pushed back above F_BACKOFF with the plug not in) and whether the policy backed off after its
+first blocked frame (the plug free of the socket and at least LIFT_M higher: ``lifted_after_block``).
 
 ``--demos DEMOS`` reads a demo dataset instead: what the expert's episodes show at the socket. For each
 demo, the yaw error the plug met the socket with, and how often the expert backed off and searched (the
@@ -92,6 +95,7 @@ def bulb_yaw(paths) -> list:
 
 
 TOUCH_N = 0.3  # N: the socket's push-back above this is a touch (the expert stops uprighting there)
+LIFT_M = 0.001  # m: a plug this much higher than where it was blocked, and free of the socket, backed off
 
 
 def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
@@ -107,15 +111,21 @@ def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
         m = episode == e
         blocked = (f[m] > F_BACKOFF) & (d[m] < NOT_IN)  # the expert's own search trigger
         touch = np.flatnonzero(f[m] > TOUCH_N)
+        first = np.flatnonzero(blocked)
+        # backed off: after its first blocked frame the plug came free of the socket at least LIFT_M higher
+        # (what the expert does at once; a policy that keeps pressing jams instead)
+        lifted = bool(len(first) and np.any((f[m][first[0]:] < TOUCH_N) & (d[m][first[0]:] <= d[m][first[0]] - LIFT_M)))
         rows.append({"episode": int(e), "frames": int(m.sum()),
                      "arrival_yaw_deg": round(float(np.degrees(y[m][touch[0]])), 1) if len(touch) else None,
-                     "back_offs": int((blocked & ~np.r_[False, blocked[:-1]]).sum()), "blocked_frames": int(blocked.sum())})
+                     "back_offs": int((blocked & ~np.r_[False, blocked[:-1]]).sum()), "blocked_frames": int(blocked.sum()),
+                     "lifted_after_block": lifted})
     arrived = [abs(r["arrival_yaw_deg"]) for r in rows if r["arrival_yaw_deg"] is not None]
     return {"episodes": len(rows), "touched": len(arrived),
             "arrival_abs_yaw_deg_median": round(float(np.median(arrived)), 1) if arrived else None,
             "arrival_abs_yaw_deg_max": round(float(np.max(arrived)), 1) if arrived else None,
             "arrived_outside_fit": int(sum(a >= ALIGN_YAW_DEG for a in arrived)),
             "with_back_off": sum(r["back_offs"] > 0 for r in rows),
+            "lifted_after_block": sum(r["lifted_after_block"] for r in rows),
             "blocked_fraction_of_frames": round(sum(r["blocked_frames"] for r in rows) / max(len(f), 1), 4),
             "per_episode": rows}
 
@@ -162,11 +172,12 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
     task = read_config(resolve_checkpoint(checkpoint)).get("task")  # the config only: evaluate loads the policy
     if task != "lightbulb_insertion":
         raise VitacError(f"{checkpoint} was trained on {task!r}; --trace needs a lightbulb_insertion checkpoint")
-    wrist, yaw0 = defaultdict(list), {}
+    wrist, yaw0, felt = defaultdict(list), {}, defaultdict(list)
 
     def observe(k, row):
         wrist[k].append(float(row["proprio"][WRIST_JOINT]))
         yaw0.setdefault(k, float(row["privileged", "yaw_error"]))
+        felt[k].append([float(row["privileged", key]) for key in ("socket_force", "insertion_depth", "yaw_error")])
 
     with tempfile.TemporaryDirectory() as tmp:
         r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe)
@@ -180,7 +191,16 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
                      f"wrist_deg_every_{every}": [round(float(x)) for x in w[::every]]})
     need = np.array([r["turn_needed_deg"] for r in rows])
     made = np.array([r["wrist_turn_deg"] for r in rows])
-    return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
+    # how the policy's plugs met the socket, scored as the demos are (``--demos``): did it back off?
+    keys = [k for k in sorted(felt) if felt[k]]
+    ep = np.concatenate([[k] * len(felt[k]) for k in keys]) if keys else np.zeros(0)
+    frd = np.concatenate([felt[k] for k in keys]) if keys else np.zeros((0, 3))
+    contacts = socket_contacts(ep, frd[:, 0], frd[:, 1], frd[:, 2])
+    by_ep = {c["episode"]: c for c in contacts.pop("per_episode")}
+    for row in rows:
+        c = by_ep.get(row["episode"], {})
+        row.update({k: c.get(k) for k in ("arrival_yaw_deg", "blocked_frames", "lifted_after_block")})
+    return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows), "contacts": contacts,
             "wrist_turn_correlation": round(circular_correlation(made, need), 3),
             "wrist_turn_spread_deg": round(float(made.std()), 1), "turn_needed_spread_deg": round(float(need.std()), 1),
             "per_episode": rows}
