@@ -422,6 +422,7 @@ def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_check
         assert len(t["wrist_deg_every_4"]) == -(-t["steps"] // 4) and t["wrist_deg_every_4"][0] == 0
         assert t["lifted_after_block"] is False and t["blocked_frames"] == 0  # 12 steps: nowhere near the socket
     assert tr["contacts"]["episodes"] == 3 and tr["contacts"]["touched"] == 0
+    assert tr["failures"] == ev["failures"] and tr["stages"] == {k: v["successes"] for k, v in ev["stages"].items()}
     with pytest.raises(VitacError, match="needs a lightbulb_insertion checkpoint"):
         wrist_trace(tiny_checkpoint, 1)  # a whiteboard checkpoint
 
