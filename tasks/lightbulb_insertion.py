@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vitacbullet.schema import ARM_DOF
 from vitacbullet.tasks.base import Task
 from vitacbullet.tasks.expert_utils import TiltMover, spiral_offsets, upright_offset
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, pad_contacts, plate_with_keyed_slot,
@@ -91,7 +92,8 @@ class LightbulbInsertion(Task):
     # 3: the expert grasps at the nominal yaw and makes the whole turn after the lift (session 13)
     # 4: the bulb at the nominal yaw, the socket's tongue, the turn made over the socket (session 17)
     revision = 4
-    expert_options = {"off_fit_share": (0.0, 1.0)}  # demos, not the scene: the revision stays (session 19)
+    # demos, not the scene: the revision stays (session 19); off_fit_dart is a switch (0 or 1)
+    expert_options = {"off_fit_share": (0.0, 1.0), "off_fit_dart": (0, 1)}
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -248,12 +250,15 @@ class LightbulbInsertion(Task):
                 "socket_pose": np.array([*self.socket_xy, self.socket_yaw], np.float32)}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng, off_fit_share: float = 0.0):
+    def expert(self, rng, off_fit_share: float = 0.0, off_fit_dart: float = 0):
         """The demonstrator. ``off_fit_share``: the share of episodes (drawn per episode) in which its first
-        turn misjudges the socket's yaw by OFF_FIT_DEG, so that the plug meets the socket off the fit and the
-        demo shows the recovery (back off, look again, turn, retry) that the policies' jams need (session 19).
-        At 0 (the default) the expert and its random draws are those of revision 4."""
-        return _BulbExpert(self, rng, off_fit_share)
+        turn misses the socket's yaw by OFF_FIT_DEG, so that the plug meets the socket off the fit and the
+        demo shows the recovery (back off, turn, retry) that the policies' jams need (session 19). Without
+        ``off_fit_dart`` the expert misjudges the turn, so its labels carry the wrong turn too; with
+        ``off_fit_dart=1`` (DART-style) it judges right and only the executed wrist is off: the labels keep
+        the right turn while the states are those of a missed one. At 0 (the default) the expert and its
+        random draws are those of revision 4."""
+        return _BulbExpert(self, rng, off_fit_share, bool(off_fit_dart))
 
 
 def _wrap(a: float) -> float:
@@ -266,7 +271,7 @@ class _BulbExpert:
     without progress, lift a little and try the next yaw/position of a search; once in, push until the
     light comes on."""
 
-    def __init__(self, task: LightbulbInsertion, rng, off_fit_share: float = 0.0):
+    def __init__(self, task: LightbulbInsertion, rng, off_fit_share: float = 0.0, dart: bool = False):
         self.t, self.rng = task, rng
         self.speed = float(rng.uniform(0.7, 1.0))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
@@ -276,7 +281,7 @@ class _BulbExpert:
         self.tip_local = None
         # the off-fit demos' extra error, from a child stream so that the draws above (and so every demo of
         # off_fit_share=0) stay those of revision 4; it lasts until the plug is felt resting on the socket
-        self.misjudge = 0.0
+        self.misjudge, self.dart, self.offset = 0.0, dart, 0.0  # offset: executed tool yaw minus labelled (rad)
         if off_fit_share > 0:
             sub = rng.spawn(1)[0]
             off, sign, size = sub.random() < off_fit_share, sub.choice((-1.0, 1.0)), sub.uniform(*OFF_FIT_DEG)
@@ -285,7 +290,18 @@ class _BulbExpert:
 
     def _estimate(self) -> float:
         """The tool yaw that puts the bulb's key on the socket's, as the expert judges it."""
-        return _wrap(self.t.socket_yaw - self.t.in_hand()[1] - self.yaw_noise - self.misjudge)
+        wrong = 0.0 if self.dart else self.misjudge
+        return _wrap(self.t.socket_yaw - self.t.in_hand()[1] - self.yaw_noise - wrong)
+
+    def executed(self, action: np.ndarray) -> np.ndarray:
+        """The action the env runs for the labelled one: the same, but with the wrist turned by ``offset``
+        in the DART-style off-fit demos (the dataset keeps the label). The tool points down, so a world-yaw
+        offset is the negative wrist-joint turn."""
+        if not self.offset:
+            return action
+        a = np.array(action, copy=True)
+        a[ARM_DOF - 1] -= self.offset
+        return a
 
     def _plan(self):
         t, m, rng = self.t, self.mover, self.rng
@@ -307,8 +323,10 @@ class _BulbExpert:
         self.yaw = yaw
         yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), yaw, 0.0)
         self.yaw = self._estimate()
-        n = max(int(np.ceil(abs(self.yaw - yaw) / (HOVER_TURN * self.speed))), 1)
+        miss = self.misjudge if self.dart else 0.0  # the DART-style demos execute the miss, not label it
+        n = max(int(np.ceil(abs(self.yaw + miss - yaw) / (HOVER_TURN * self.speed))), 1)
         for i in range(1, n + 1):
+            self.offset = miss * i / n
             yield m._action(yaw + (self.yaw - yaw) * i / n, 0.0)
         yield from m.hold(m.target, self.yaw, 0.0, steps=4)
         yield from m.glide(self._tcp_for_tip(hover), self.yaw, 0.0, speed=0.06 * self.speed)
@@ -372,11 +390,13 @@ class _BulbExpert:
                 # the ordinary error) and make it at the hover's rate, then lower again; the search restarts
                 self.misjudge, dyaw, dxy, search = 0.0, 0.0, np.zeros(2), self._search_points()
                 z = SOCKET_TOP + 0.003
-                old, self.yaw = self.yaw, self._estimate()
-                n = max(int(np.ceil(abs(_wrap(self.yaw - old)) / (HOVER_TURN * self.speed))), 1)
+                old, self.yaw, miss = self.yaw, self._estimate(), self.offset
+                n = max(int(np.ceil(abs(_wrap(self.yaw - old) - miss) / (HOVER_TURN * self.speed))), 1)
                 for i in range(1, n + 5):
+                    k = min(i / n, 1.0)
+                    self.offset = miss * (1.0 - k)  # DART-style: the executed miss unwinds, the label holds
                     m.target = self._tcp_for_tip(np.array([*self.socket[:2], z]))
-                    yield m._action(old + _wrap(self.yaw - old) * min(i / n, 1.0), 0.0)
+                    yield m._action(old + _wrap(self.yaw - old) * k, 0.0)
                 continue
             elif t.force > F_BACKOFF and t.depth() < NOT_IN:  # on the socket's top: no progress
                 z = SOCKET_TOP + 0.0015

@@ -39,8 +39,11 @@ def check_expert_options(task_obj, task: str, options) -> dict:
             raise VitacError(f"{task}'s expert has no option {name!r}; "
                              + (f"choose from {', '.join(known)}" if known else "it takes none"))
         lo, hi = known[name]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
-            raise VitacError(f"expert option {name} must be a number in [{lo}, {hi}], got {value!r}")
+        whole = isinstance(lo, int) and isinstance(hi, int)  # a switch or a count
+        if (isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi
+                or (whole and value != int(value))):
+            kind = "an integer" if whole else "a number"
+            raise VitacError(f"expert option {name} must be {kind} in [{lo}, {hi}], got {value!r}")
     return {k: float(v) for k, v in options.items()}
 
 
@@ -115,6 +118,9 @@ class VitacEnv(gym.Env):
         return obs, self._info(self.task.evaluate(), tactile)
 
     def step(self, action):
+        executed = getattr(self._expert, "executed", None)
+        if executed is not None:  # an expert's own DART-style perturbation; the collector keeps the label
+            action = executed(self.rig.check_action(action))
         if self.action_noise > 0:
             action = self._perturb(action)
         self.rig.step(action)
