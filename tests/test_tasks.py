@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError
 
 SMALL = dict(camera_hw=(32, 32), tactile_hw=(30, 40))
 TASKS = ("tube_collection", "lightbulb_insertion", "pencil_sharpening")
@@ -367,6 +368,31 @@ def test_off_fit_demos_meet_the_socket_off_the_fit_and_recover():
         assert np.array_equal(a["privileged"]["expert_action"], b["privileged"]["expert_action"])
         a = plain.step(a["privileged"]["expert_action"])[-1]
         b = half.step(b["privileged"]["expert_action"])[-1]
+
+
+def test_dart_off_fit_demos_label_the_right_turn_while_executing_the_miss():
+    """off_fit_dart=1: the plug still meets the socket off the fit, but the labelled wrist target is the
+    expert's right turn; the executed wrist differs from it by the miss (the label is what the dataset
+    keeps), until the expert backs off and the miss unwinds; the bulb is lit."""
+    from vitacbullet.analysis.bulb_yaw import WRIST_JOINT
+    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG
+
+    env = VitacEnv("lightbulb_insertion", expert=True, expert_options={"off_fit_share": 1.0, "off_fit_dart": 1}, **SMALL)
+    obs, info = env.reset(seed=0)
+    miss = env._expert.misjudge
+    gap = None
+    for _ in range(env.max_steps):
+        label = info["privileged"]["expert_action"]
+        obs, _, term, trunc, info = env.step(label)
+        if gap is None and env.task.force > 0.3:
+            met = abs(np.degrees(env.task.yaw_error()))
+            gap = label[WRIST_JOINT] - obs["proprio"][WRIST_JOINT]  # label minus executed joint
+        if term or trunc:
+            break
+    assert met > ALIGN_YAW_DEG + 1 and gap == pytest.approx(miss, abs=np.radians(2))  # world yaw = -joint
+    assert info["success"] and env._expert.offset == 0.0
+    with pytest.raises(VitacError, match="must be an integer in"):
+        VitacEnv("lightbulb_insertion", expert=True, expert_options={"off_fit_dart": 0.5}, **SMALL)
 
 
 def test_socket_contacts_counts_arrivals_and_back_offs(tiny_demos):
