@@ -130,16 +130,16 @@ class Benchmark:
         """``--expert-option NAME=VALUE`` applies to each planned task whose expert has NAME; one that no
         planned task's expert has is an error (a typo must not silently record the usual demos)."""
         from vitacbullet.envs.base import check_expert_options
-        from vitacbullet.tasks import make_task
 
         tasks = sorted({c[0] for cs in self.cells.values() for c in cs})
+        checked = {}
         for name in options:
             owners = [t for t in tasks if name in task_class(t).expert_options]
             if not owners:
                 raise VitacError(f"--expert-option {name}: no chosen task's expert has it ({', '.join(tasks)})")
             for t in owners:
-                check_expert_options(make_task(t), t, {name: options[name]})
-        return {k: float(v) for k, v in options.items()}
+                checked.update(check_expert_options(t, {name: options[name]}))
+        return checked
 
     def demo_env_kwargs(self, task: str) -> dict:
         kw = dict(DEMO_SETTINGS[self.preset]["env_kwargs"])

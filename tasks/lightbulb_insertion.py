@@ -293,6 +293,10 @@ class _BulbExpert:
         wrong = 0.0 if self.dart else self.misjudge
         return _wrap(self.t.socket_yaw - self.t.in_hand()[1] - self.yaw_noise - wrong)
 
+    def _turn_steps(self, angle: float) -> int:
+        """Control steps for a turn of ``angle`` (rad) at the hover's rate."""
+        return max(int(np.ceil(abs(angle) / (HOVER_TURN * self.speed))), 1)
+
     def executed(self, action: np.ndarray) -> np.ndarray:
         """The action the env runs for the labelled one: the same, but with the wrist turned by ``offset``
         in the DART-style off-fit demos (the dataset keeps the label). The tool points down, so a world-yaw
@@ -324,7 +328,7 @@ class _BulbExpert:
         yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), yaw, 0.0)
         self.yaw = self._estimate()
         miss = self.misjudge if self.dart else 0.0  # the DART-style demos execute the miss, not label it
-        n = max(int(np.ceil(abs(self.yaw + miss - yaw) / (HOVER_TURN * self.speed))), 1)
+        n = self._turn_steps(self.yaw + miss - yaw)
         for i in range(1, n + 1):
             self.offset = miss * i / n
             yield m._action(yaw + (self.yaw - yaw) * i / n, 0.0)
@@ -391,7 +395,7 @@ class _BulbExpert:
                 self.misjudge, dyaw, dxy, search = 0.0, 0.0, np.zeros(2), self._search_points()
                 z = SOCKET_TOP + 0.003
                 old, self.yaw, miss = self.yaw, self._estimate(), self.offset
-                n = max(int(np.ceil(abs(_wrap(self.yaw - old) - miss) / (HOVER_TURN * self.speed))), 1)
+                n = self._turn_steps(_wrap(self.yaw - old) - miss)
                 for i in range(1, n + 5):
                     k = min(i / n, 1.0)
                     self.offset = miss * (1.0 - k)  # DART-style: the executed miss unwinds, the label holds

@@ -195,7 +195,7 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
     need = np.array([r["turn_needed_deg"] for r in rows])
     made = np.array([r["wrist_turn_deg"] for r in rows])
     # how the policy's plugs met the socket, scored as the demos are (``--demos``): did it back off?
-    keys = [k for k in sorted(felt) if felt[k]]
+    keys = sorted(felt)  # episodes with at least one recorded step
     ep = np.concatenate([[k] * len(felt[k]) for k in keys]) if keys else np.zeros(0)
     frd = np.concatenate([felt[k] for k in keys]) if keys else np.zeros((0, 3))
     contacts = socket_contacts(ep, frd[:, 0], frd[:, 1], frd[:, 2])

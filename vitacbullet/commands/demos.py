@@ -41,10 +41,8 @@ def env_kwargs_from(args) -> dict:
         kw["action_noise"] = check_action_noise(args.action_noise)  # before anything is written to --out
     if getattr(args, "expert_option", None):
         from vitacbullet.envs.base import check_expert_options
-        from vitacbullet.tasks import make_task
 
-        kw["expert_options"] = check_expert_options(make_task(args.task), args.task,
-                                                    parse_expert_options(args.expert_option))
+        kw["expert_options"] = check_expert_options(args.task, parse_expert_options(args.expert_option))
     return kw
 
 

@@ -30,10 +30,12 @@ def check_action_noise(action_noise) -> float:
     return float(action_noise)
 
 
-def check_expert_options(task_obj, task: str, options) -> dict:
+def check_expert_options(task: str, options) -> dict:
     """A task's own expert settings (``vitacbullet demos --expert-option NAME=VALUE``): each must be one
     of the task's ``expert_options`` and a number in its range, else a clear error."""
-    options, known = dict(options or {}), task_obj.expert_options
+    from vitacbullet.tasks import task_class
+
+    options, known = dict(options or {}), task_class(task).expert_options
     for name, value in options.items():
         if name not in known:
             raise VitacError(f"{task}'s expert has no option {name!r}; "
@@ -68,7 +70,7 @@ class VitacEnv(gym.Env):
             raise VitacError(f"expert must be True, False or 'blind', got {expert!r}")
         if expert == "blind" and "blind" not in inspect.signature(self.task.expert).parameters:
             raise VitacError(f"{task} has no touch-blind expert (only whiteboard_erasing has one); drop 'blind'")
-        self.expert_options = check_expert_options(self.task, task, expert_options)
+        self.expert_options = check_expert_options(task, expert_options)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
         self.action_noise = check_action_noise(action_noise)
