@@ -1,5 +1,9 @@
-"""Pencil sharpening (paper §4.1, sparse sensor): take a pencil out of its cup, push it into a sharpener
-and hold it there until it is sharpened, then put it into a pencil holder.
+"""Pencil sharpening (paper §4.1, sparse sensor): push the pencil held in the hand into a sharpener and
+hold it there until it is sharpened, then put it into a pencil holder.
+
+Each episode starts with the pencil upright in the closed hand, its tip 15–30 mm above the sharpener's
+top and within ``START_SPREAD`` of the block's centre (so up to ~9 mm off the hole), at a random yaw and
+grip height (revision 3; see below).
 
 The sharpener's hole sits a few millimetres off the block's centre (a random offset per episode) under a
 chamfered entrance (``FUNNEL``) and is 1.2 mm wider than the pencil on each side. The blade at the hole's
@@ -21,21 +25,29 @@ without a chamfer; its force-feedback expert failed at 2 mrad of joint noise (RE
 success was decided by precision. Now (``python -m vitacbullet.analysis.expert_tolerance``) the expert
 succeeds at 4 and 6 mrad while the touch-blind expert (``--blind``), pressing to where the blade
 usually is, fails on most blades.
+
+Revision 3 (session 20): the episode starts with the pencil in the hand above the sharpener, as the
+paper's task statement reads ("insert a pencil into a sharpener ... then place it into a holder"; its
+Table 1 scores no grasp). On revision 2 every method lost most episodes before the tip reached the
+blade: at the grasp out of the start cup and in the ~30 steps of the approach, whose aim the policies
+did not learn from 40 demos (README, session 16), so touch rarely got to decide. The sharpener, its
+hole, blade, mount, force window and the holder are unchanged.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from vitacbullet.tasks.base import Task
-from vitacbullet.tasks.expert_utils import TiltMover, spiral_offsets, upright_offset
+from vitacbullet.tasks.expert_utils import TiltMover, down_quat, spiral_offsets, upright_offset
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, funnel, pad_contacts,
                                            plate_with_hole, segment_in_frame, spring_mount, sprung_body, yaw_quat)
 
 PENCIL = dict(half=0.0035, length=0.15, mass=0.008, rgba=(0.95, 0.78, 0.15, 1.0))  # half = radius
 TIP = (PENCIL["half"], 0.006)  # the end that gets sharpened: radius, half length
 WOOD, GRAPHITE = np.array([0.86, 0.70, 0.50, 1.0]), np.array([0.12, 0.12, 0.14, 1.0])
-START_XY = (0.30, -0.18)
-START_INNER, START_H = 0.0055, 0.05
+START_SPREAD = 0.005  # the held tip starts within 5 mm (per axis) of the block's centre,
+START_LIFT = (0.015, 0.030)  # 15-30 mm above the sharpener's top,
+START_GRIP = (0.015, 0.028)  # gripped 15-28 mm below the pencil's top end
 SHARPENER_XY = (0.45, 0.0)
 SHARP_OUTER, SHARP_H, HOLE_DEPTH = 0.025, 0.045, 0.022
 HOLE = PENCIL["half"] + 0.0012  # hole half width
@@ -53,7 +65,6 @@ F_BREAK, F_WALL_BREAK = 25.0, 4.0
 BLOCK, BLADE = 1, 2  # the sharpener's links (sprung_body)
 SHARPENER_RGBA = (0.72, 0.18, 0.2, 1.0)
 BLADE_RGBA = (0.6, 0.62, 0.66, 1.0)
-CUP_RGBA = (0.3, 0.5, 0.35, 1.0)
 HOLDER_RGBA = (0.25, 0.35, 0.6, 1.0)
 
 
@@ -62,13 +73,15 @@ class PencilSharpening(Task):
     sensor = "sparse"
     stages = ("insert_sharpening", "put_into_holder", "whole_task")
     failures = ("pencil broken", "dropped pencil")
-    max_steps = 450
-    revision = 2  # 1 (sessions 12-14): rigid walls, a fixed blade, no funnel; its expert failed at 2 mrad
+    max_steps = 350
+    # 1 (sessions 12-14): rigid walls, a fixed blade, no funnel; its expert failed at 2 mrad.
+    # 2 (sessions 15-19): the pencil started in a cup to be grasped; 3: it starts in the hand
+    revision = 3
 
     def load(self, rig) -> None:
         self.rig = rig
         self.arm = rig.arms[0]
-        self.pencil = self.sharpener = self.holder = self.start_cup = -1
+        self.pencil = self.sharpener = self.holder = -1
         rig.physics_hooks.append(self.after_physics_step)
 
     # ---- episode ---------------------------------------------------------------------------
@@ -99,22 +112,48 @@ class PencilSharpening(Task):
             c.setCollisionFilterPair(self.sharpener, self.rig.table, link, -1, 0)
         self.mount = np.zeros(2)
         self.blade_top = floor_top + 0.002
-        # the start cup and the pencil holder
-        self.start_xy = np.array(START_XY) + rng.uniform(-0.01, 0.01, 2)
-        self.start_cup = boxes_body(c, cup((START_INNER, START_INNER), START_H), CUP_RGBA, (*self.start_xy, 0.0))
+        # the pencil holder, then the pencil in the closed hand above the sharpener
         self.holder_xy = np.array(HOLDER_XY) + rng.uniform(-0.015, 0.015, 2)
         self.holder = boxes_body(c, cup((HOLDER_INNER, HOLDER_INNER), HOLDER_H), HOLDER_RGBA, (*self.holder_xy, 0.0))
-        self.pencil = self._make_pencil(c)
-        for _ in range(40):
-            c.stepSimulation()
-        self.hold = GraspHold(c, self.arm, self.pencil, settle_steps=6, follow=True)
+        self.hold = self._start_in_hand(c, rng)
         self.blade_sum, self.wall_sum, self.wall_vec_sum, self.n = 0.0, 0.0, np.zeros(3), 0
         self.blade_force, self.wall_force, self.wall_vec = 0.0, 0.0, np.zeros(3)
         self.progress = 0.0
         self.failure = None
         self._stage_state = {}
 
-    def _make_pencil(self, c) -> int:
+    def _start_in_hand(self, c, rng) -> GraspHold:
+        """Put the hand over the sharpener and the pencil upright in its closed pads; returns the grasp's
+        hold, already made. The pencil is pinned in place while the pads close on it (else it would fall
+        the ~1 cm the fingers take to close), then let go so that friction alone carries it."""
+        self.start_yaw = float(rng.uniform(-0.4, 0.4))
+        tip_xy = self.sharp_xy + rng.uniform(-START_SPREAD, START_SPREAD, 2)
+        tip_z = SHARP_H + float(rng.uniform(*START_LIFT))
+        grip = float(rng.uniform(*START_GRIP))
+        body_len = self.obj["length"] - 2 * TIP[1]
+        centre = np.array([*tip_xy, tip_z + 2 * TIP[1] + body_len / 2])
+        tcp = centre + np.array([0.0, 0.0, body_len / 2 - grip])
+        quat = down_quat(self.start_yaw)
+        width = 2 * self.obj["half"]
+        for _ in range(4):  # IK seeded from the last solution: converges to the pose within a fraction of a mm
+            self.arm.reset(self.arm.ik(tcp, quat), opening=width + 0.004)
+        tcp_now = self.arm.tcp_pose()[0]
+        centre[:2] = tcp_now[:2]  # the pencil's axis through the pads' centre
+        pencil = self._make_pencil(c, centre)
+        pin = c.createConstraint(pencil, -1, -1, -1, c.JOINT_FIXED, [0, 0, 0], [0, 0, 0], centre.tolist())
+        self.arm.apply(np.concatenate([self.arm.q_target, [0.0]]))  # squeeze
+        hold = GraspHold(c, self.arm, pencil, settle_steps=6, follow=True)
+        for _ in range(48):
+            c.stepSimulation()
+        c.removeConstraint(pin)
+        for _ in range(10):  # ten control steps: the grip settles and the hold is made
+            for _ in range(12):
+                c.stepSimulation()
+            hold.update()
+        self.pencil = pencil
+        return hold
+
+    def _make_pencil(self, c, centre) -> int:
         h, L = self.obj["half"], self.obj["length"]
         body_len = L - 2 * TIP[1]
         # round in collision (its spin in the grasp does not matter), 12-sided to the cameras and the gel
@@ -122,9 +161,7 @@ class PencilSharpening(Task):
         vis = cylinder_visual(c, h, body_len, self.obj["rgba"], segments=12)
         tip_col = c.createCollisionShape(c.GEOM_CYLINDER, radius=TIP[0], height=2 * TIP[1])
         tip_vis = cylinder_visual(c, TIP[0], 2 * TIP[1], WOOD, segments=12)
-        z = 0.004 + L / 2 + 0.001 + TIP[1]  # start cup floor + half length (body centre sits above the tip)
-        pos = [*self.start_xy, z]
-        return c.createMultiBody(self.obj["mass"], col, vis, basePosition=pos, baseOrientation=[0, 0, 0, 1],
+        return c.createMultiBody(self.obj["mass"], col, vis, basePosition=list(centre), baseOrientation=[0, 0, 0, 1],
                                  linkMasses=[0.001], linkCollisionShapeIndices=[tip_col], linkVisualShapeIndices=[tip_vis],
                                  linkPositions=[[0, 0, -(body_len / 2 + TIP[1])]], linkOrientations=[[0, 0, 0, 1]],
                                  linkInertialFramePositions=[[0, 0, 0]], linkInertialFrameOrientations=[[0, 0, 0, 1]],
@@ -233,7 +270,7 @@ class PencilSharpening(Task):
 
 
 class _PencilExpert:
-    """Grasp near the top, carry the pencil upright over the (estimated) hole, find the hole by a spiral
+    """Carry the held pencil upright over the (estimated) hole, find the hole by a spiral
     when the tip lands on the block, press the blade with a target force while yielding to the walls'
     push, then lift it out and drop it into the holder.
 
@@ -252,18 +289,10 @@ class _PencilExpert:
         self.plan = self._plan()
 
     def _plan(self):
-        t, m, rng = self.t, self.mover, self.rng
-        tip, top, _ = t.ends()
-        yaw = float(rng.uniform(-0.4, 0.4))
-        grasp = top - np.array([0, 0, rng.uniform(0.015, 0.028)])
-        yield from m.go(top + np.array([0, 0, 0.04]), yaw, 0.05)
-        yield from m.go(grasp, yaw, 0.05, speed=0.12 * self.speed)
-        yield from m.hold(grasp, yaw, 0.0, steps=10)
-        yield from m.glide(grasp + np.array([0, 0, 0.09]), yaw, 0.0, speed=0.15 * self.speed)
-        self.yaw = yaw
+        t, m = self.t, self.mover
+        self.yaw = m.yaw = t.start_yaw  # the pencil starts in the hand
         self.hole = np.array([*(t.hole_xy() + self.hole_noise), SHARP_H])
         hover = self.hole + np.array([0, 0, 0.01])
-        yield from m.glide(self._tcp_for_tip(hover) + np.array([0, 0, 0.02]), self.yaw, 0.0)
         yield from m.glide(self._tcp_for_tip(hover), self.yaw, 0.0, speed=0.06 * self.speed)
         for _ in range(10):
             self._upright(0.3)
