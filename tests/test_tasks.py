@@ -184,6 +184,36 @@ def test_pencil_blade_height_needs_touch(seed):
     assert outcomes == {True: True, "blind": False}, outcomes
 
 
+@pytest.mark.parametrize("seed", [0, 7])
+def test_pencil_starts_in_the_hand_over_the_sharpener(seed):
+    """Revision 3: the first frame has the pencil upright in both pads, its tip above the sharpener near
+    the block's centre, and a hand that holds still keeps it there (friction carries it, not a pin)."""
+    from vitacbullet.tasks import pencil_sharpening as ps
+
+    env = VitacEnv("pencil_sharpening", **SMALL)
+    try:
+        obs, info = env.reset(seed=seed)
+        t, c = env.task, env.rig.c
+        p = info["privileged"]
+        assert p["contact_left"] > 0 and p["contact_right"] > 0
+        assert t.hold.cid is not None  # the orientation hold, made at reset
+        pins = [i for i in (c.getConstraintUniqueId(k) for k in range(c.getNumConstraints()))
+                if c.getConstraintInfo(i)[0] == t.pencil and c.getConstraintInfo(i)[2] == -1]
+        assert not pins, "the pin that held the pencil while the pads closed must be gone"
+        tip, top, _ = t.ends()
+        lift = tip[2] - ps.SHARP_H
+        assert 0.8 * ps.START_LIFT[0] < lift < ps.START_LIFT[1] + 0.005, lift
+        assert np.all(np.abs(tip[:2] - t.sharp_xy) < ps.START_SPREAD + 0.002), tip[:2] - t.sharp_xy
+        assert np.linalg.norm((top - tip)[:2]) < 0.1 * np.linalg.norm(top - tip)  # upright
+        still = env.rig.arms[0].joint_positions().tolist() + [0.0]
+        for _ in range(20):
+            obs, _, term, trunc, info = env.step(np.asarray(still, np.float32))
+        assert not (term or trunc) and not info["failure"]
+        assert abs(t.ends()[0][2] - tip[2]) < 0.003  # not slipping down through the pads
+    finally:
+        env.close()
+
+
 def test_pencil_sharpening_needs_force_and_alignment():
     """Touching the blade lightly does not sharpen: progress needs at least F_SHARP (a rare spike of the
     light press above it counts one step of the 30, hence the margin)."""

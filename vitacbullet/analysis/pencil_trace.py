@@ -6,7 +6,8 @@ privileged state every step: the pads' contact, the pencil tip against the sharp
 blade force and the sharpening progress. Each episode gets the furthest of these stages it reached,
 in the task's order:
 
-    no grasp          the pads never held the pencil lifted off the cup's floor
+    no grasp          the pads never held the pencil with its tip 2 cm above the table (revision 3
+                      starts with it held, so there only a pencil let go at the first step)
     not at the hole   held, but the tip never came within the mouth of the hole's chamfer
     not in the hole   over the hole, but the tip never went past the chamfer into the hole
     not on the blade  in the hole, but never pressed the blade (under 0.3 N)
@@ -49,7 +50,7 @@ def both_pads(record) -> np.ndarray:
 
 
 def held(contact, tip):
-    """Per step: the pads hold the pencil lifted off the cup's floor."""
+    """Per step: the pads hold the pencil with its tip over 2 cm above the table."""
     return np.asarray(contact, bool) & (np.asarray(tip, float)[:, 2] > 0.02)
 
 
