@@ -199,3 +199,16 @@ def test_make_env_inside_parallel_env():
         assert not torch.equal(td["privileged", "eraser_pose"][0, 0], td["privileged", "eraser_pose"][1, 0])
     finally:
         penv.close()
+
+
+def test_connecting_prints_nothing(capfd):
+    """pybullet's C code prints ``argv[0]=`` on every connect; make_client silences it (one line per env
+    in every demo and evaluation log), and stdout works as before afterwards."""
+    from vitacbullet.sim.client import close_client, make_client
+
+    capfd.readouterr()
+    client = make_client()
+    close_client(client)
+    print("still here")
+    out = capfd.readouterr().out
+    assert "argv" not in out and out == "still here\n", out

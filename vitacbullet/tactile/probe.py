@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet as p
-from pybullet_utils import bullet_client
 
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.sim.client import connect
 from vitacbullet.tactile.sensor import GelSensor
 from vitacbullet.tactile.shapes import box_ring_mesh, cylinder_mesh, sphere_mesh
 
@@ -58,7 +58,7 @@ class ProbeRig:
         self.shape = shape
         self.dt = 1.0 / physics_hz
         self.substeps = physics_hz // control_hz
-        self.c = bullet_client.BulletClient(connection_mode=p.DIRECT)
+        self.c = connect()
         self.c.setGravity(0, 0, 0)
         self.c.setTimeStep(self.dt)
         self.c.setPhysicsEngineParameter(numSolverIterations=50)
