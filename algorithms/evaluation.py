@@ -77,7 +77,8 @@ def summarize(episodes: list, stages: tuple) -> dict:
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
-             n_action_steps: int | None = None, position: int | None = None, observe=None) -> dict:
+             n_action_steps: int | None = None, position: int | None = None, observe=None,
+             ensemble_coeff: float | None = None) -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
     ``observe(k, row)``: called with episode k's observation row before every action, for analyses
@@ -95,8 +96,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         raise VitacError("--episodes and --workers must be at least 1")
     torch.set_num_threads(1)
     policy = load_policy(checkpoint)
-    if executor is not None or n_action_steps is not None:  # else the checkpoint's own default
-        policy.set_executor(executor, n_action_steps)
+    if executor is not None or n_action_steps is not None or ensemble_coeff is not None:  # else the checkpoint's
+        policy.set_executor(executor, n_action_steps, ensemble_coeff)
     cfg = policy.config
     ckpt_task = cfg.get("task")
     if task is not None and ckpt_task is not None and task != ckpt_task:
@@ -111,7 +112,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     out = Path(out)
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
                 "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
-                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps")}
+                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
+                **_ensemble_setting(cfg)}
     ep_dir = out / "episodes"
     if ep_dir.exists() and any(ep_dir.iterdir()) and not resume:
         raise VitacError(f"{out} already holds evaluation episodes; pass --resume or choose a new --out")
@@ -149,7 +151,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
             env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     results = [done[k] for k in sorted(done) if k < episodes]
     summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
-               "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
+               "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"), **_ensemble_setting(cfg),
                "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
                "episodes": len(results), "stages": summarize(results, tcls.stages),
                "failures": failure_counts(results), "per_episode": results,
@@ -158,6 +160,13 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     write_json_atomic(out / "results.json", summary)
     (out / "results.md").write_text(results_markdown(summary))
     return summary
+
+
+def _ensemble_setting(cfg) -> dict:
+    """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
+    option existed still match on --resume)."""
+    coeff = cfg.get("ensemble_coeff", 0.01)
+    return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != 0.01 else {}
 
 
 def _batched_env(fns):

@@ -140,12 +140,19 @@ class ChunkPolicy:
     executor = None
     first_frames = None
 
-    def set_executor(self, kind: str | None = None, n_action_steps: int | None = None):
-        """Choose how chunks are executed (eval may override the config's default)."""
+    def set_executor(self, kind: str | None = None, n_action_steps: int | None = None,
+                     ensemble_coeff: float | None = None):
+        """Choose how chunks are executed (eval may override the config's default). ``ensemble_coeff``:
+        the temporal ensemble's weight exp(−coeff·i) over its chunks, i = 0 the oldest; ACT's 0.01 is
+        nearly a plain mean of up to K chunks, a negative value favours the newest (faster reaction)."""
         c = self.config
         c["executor"] = kind or c.get("executor", "queue")
         if n_action_steps is not None:
             c["n_action_steps"] = int(n_action_steps)
+        if ensemble_coeff is not None:
+            if not math.isfinite(ensemble_coeff):
+                raise VitacError(f"ensemble_coeff must be a finite number, got {ensemble_coeff}")
+            c["ensemble_coeff"] = float(ensemble_coeff)
         self.executor = make_executor(c["executor"], c["chunk_size"], c.get("n_action_steps", 0),
                                       c.get("ensemble_coeff", 0.01))
 

@@ -178,6 +178,20 @@ def test_temporal_ensemble_weights_oldest_first():
     assert w[0] > w[2]
 
 
+def test_temporal_ensemble_negative_coeff_favours_the_newest():
+    """A strongly negative coefficient makes the ensemble follow the newest chunk (the fast-reacting end
+    of ``--ensemble-coeff``); ACT's 0.01 stays near the plain mean."""
+    chunks = [torch.tensor([[[0.0], [1.0], [2.0]]]), torch.tensor([[[10.0], [11.0], [12.0]]]),
+              torch.tensor([[[20.0], [21.0], [22.0]]])]
+    out = {}
+    for coeff in (-20.0, 0.01):
+        ens, calls = TemporalEnsemble(chunk_size=3, coeff=coeff), iter(chunks)
+        for _ in range(3):
+            out[coeff] = ens(1, lambda rows: next(calls)).item()
+    assert abs(out[-20.0] - 20.0) < 1e-3  # step 2: predictions 2 (oldest), 11, 20 (newest)
+    assert abs(out[0.01] - (2 + 11 + 20) / 3) < 0.2
+
+
 def test_chunk_queue_batches_rows_and_resets_one_row():
     q = ChunkQueue(2)
     queried = []

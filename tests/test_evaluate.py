@@ -6,6 +6,7 @@ import pytest
 from vitacbullet.algorithms.evaluation import evaluate, results_markdown
 from vitacbullet.algorithms.stats import wilson_interval
 from vitacbullet.errors import VitacError
+from vitacbullet.io import read_json
 
 
 def test_wilson_interval_known_values():
@@ -72,6 +73,11 @@ def test_executor_override_is_recorded_and_checked(tiny_checkpoint, tmp_path):
     assert r["executor"] == "queue" and r["n_action_steps"] == 2
     with pytest.raises(VitacError, match="unknown executor"):
         evaluate(tiny_checkpoint, 1, tmp_path / "bad", max_steps=3, progress=False, executor="greedy")
+    r = evaluate(tiny_checkpoint, 1, tmp_path / "e", max_steps=3, progress=False, executor="ensemble", ensemble_coeff=-0.5)
+    assert r["executor"] == "ensemble" and r["ensemble_coeff"] == -0.5
+    assert read_json(tmp_path / "e" / "settings.json")["ensemble_coeff"] == -0.5
+    with pytest.raises(VitacError, match="ensemble_coeff must be a finite number"):
+        evaluate(tiny_checkpoint, 1, tmp_path / "nan", max_steps=3, progress=False, ensemble_coeff=float("nan"))
 
 
 def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):

@@ -160,10 +160,12 @@ def tool_yaw_turn_deg(wrist_joint_rad) -> np.ndarray:
 
 
 def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int | None = None,
-                executor: str | None = None, n_action_steps: int | None = None) -> dict:
+                executor: str | None = None, n_action_steps: int | None = None,
+                ensemble_coeff: float | None = None) -> dict:
     """Closed-loop wrist turns of a lightbulb checkpoint over its first ``episodes`` evaluation episodes:
-    ``evaluate`` itself (same seeds, policy noise and checks; ``executor``/``n_action_steps`` as in
-    ``vitacbullet eval``), with a hook that records the wrist and the socket's push-back."""
+    ``evaluate`` itself (same seeds, policy noise and checks; ``executor``/``n_action_steps``/
+    ``ensemble_coeff`` as in ``vitacbullet eval``), with a hook that records the wrist and the socket's
+    push-back."""
     import tempfile
     from collections import defaultdict
 
@@ -183,7 +185,7 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
 
     with tempfile.TemporaryDirectory() as tmp:
         r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe,
-                     executor=executor, n_action_steps=n_action_steps)
+                     executor=executor, n_action_steps=n_action_steps, ensemble_coeff=ensemble_coeff)
     rows = []
     for e in r["per_episode"]:
         k = e["episode"]
@@ -205,6 +207,7 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
         row.update({k: c.get(k) for k in ("arrival_yaw_deg", "blocked_frames", "lifted_after_block")})
     return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
             "executor": r.get("executor"), "n_action_steps": r.get("n_action_steps"),
+            **({"ensemble_coeff": r["ensemble_coeff"]} if "ensemble_coeff" in r else {}),
             "stages": {k: v["successes"] for k, v in r["stages"].items()}, "failures": r["failures"], "contacts": contacts,
             "wrist_turn_correlation": round(circular_correlation(made, need), 3),
             "wrist_turn_spread_deg": round(float(made.std()), 1), "turn_needed_spread_deg": round(float(need.std()), 1),
@@ -258,6 +261,7 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=6, help="episodes of --trace")
     p.add_argument("--executor", default=None, choices=("queue", "ensemble"), help="--trace: as `vitacbullet eval --executor`")
     p.add_argument("--n-action-steps", type=int, default=None, help="--trace: as `vitacbullet eval --n-action-steps`")
+    p.add_argument("--ensemble-coeff", type=float, default=None, help="--trace: as `vitacbullet eval --ensemble-coeff`")
     p.add_argument("--demos", default=None, metavar="DEMOS", help="report how the demos met the socket")
     p.add_argument("--out", default=None, help="write the --trace or --demos result to this JSON file")
     a = p.parse_args(argv)
@@ -276,7 +280,8 @@ def main(argv=None) -> int:
         if a.frames:
             print("wrote", cue_frames(a.frames, a.seed, tuple(a.steps), tuple(a.resolutions)))
         if a.trace:
-            print_json(wrist_trace(a.trace, a.episodes, executor=a.executor, n_action_steps=a.n_action_steps), a.out)
+            print_json(wrist_trace(a.trace, a.episodes, executor=a.executor, n_action_steps=a.n_action_steps,
+                                   ensemble_coeff=a.ensemble_coeff), a.out)
         if a.demos:
             print_json(demo_contacts(a.demos), a.out)
 

@@ -22,6 +22,9 @@ def add_arguments(p):
                    help="how chunks are executed: temporal ensembling, or a queue of --n-action-steps actions "
                         "(default: the checkpoint's config)")
     p.add_argument("--n-action-steps", type=int, default=None, help="actions run from each chunk with --executor queue")
+    p.add_argument("--ensemble-coeff", type=float, default=None, metavar="C",
+                   help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
+                        "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
     p.add_argument("--no-progress", action="store_true")
 
@@ -32,7 +35,7 @@ def run(args) -> int:
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
-                 executor=args.executor, n_action_steps=args.n_action_steps)
+                 executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff)
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
     print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"
