@@ -576,6 +576,14 @@ def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
     blind = aim_follows_hole(holes, [np.array([0.45, 0.0]) + 0.0001 * (i % 2) for i in range(6)])
     assert abs(blind["x"]["slope"]) < 0.05 and blind["x"]["hole_sd_mm"] > 5
     assert aim_follows_hole(holes[:2], holes[:2])["x"]["slope"] is None  # too few episodes
+    from vitacbullet.analysis.pencil_trace import aim_follows_start
+
+    starts = [h + np.array([0.003, -0.002]) for h in holes]  # each start 3 / 2 mm off its hole
+    down = aim_follows_start(starts, [st.copy() for st in starts], holes)  # straight down from the start
+    assert down["x"]["slope"] == 1.0 and down["x"]["moved_sideways_mm"] == 0.0
+    assert down["x"]["straight_down_error_mm"] == 3.0 and down["y"]["straight_down_error_mm"] == 2.0
+    fixed = aim_follows_start(starts, [np.array([0.45, 0.0])] * 6, holes)  # one place whatever the start
+    assert fixed["y"]["slope"] == 0.0 and fixed["y"]["moved_sideways_mm"] > 3
     from vitacbullet.analysis.pencil_trace import main
     from vitacbullet.data.synthetic import write_synthetic_dataset
 

@@ -21,6 +21,9 @@ policy's ``aim``: where the held tip went lowest within ``AIM_RADIUS`` of the ho
 go in. ``aim_follows_hole`` regresses the aims on the holes across episodes, per axis: a slope near 1
 means the policy places the pencil where this episode's hole is; near 0, at one place whatever the
 scene (as the bulb policies made one turn in every episode), so the frames' cue is not being used.
+``aim_follows_start`` regresses them on where the held tip started (revision 3 starts it over the
+sharpener): slope 1 is going straight down, 0 is going to one place whatever the start; its
+``straight_down_error_mm`` is the aim error going straight down would have had.
 
 ``--demos`` scores a demo dataset's expert the same way (its reference: a slope of 1).
 
@@ -98,10 +101,11 @@ def hole_and_aim(contact, tip, hole):
     return hole[0, :2], aim(held(contact, tip), tip, hole)
 
 
-def aim_follows_hole(holes, aims) -> dict:
-    """Per axis, the least-squares slope and Pearson r of the aims on the holes across episodes (None where
-    fewer than 3 episodes aimed or the holes do not vary)."""
-    pairs = [(h, a) for h, a in zip(holes, aims) if a is not None]
+def _aims_on(refs, aims, ref: str, error: str) -> dict:
+    """Per axis, the least-squares slope and Pearson r of the aims on reference positions across episodes
+    (None where fewer than 3 episodes aimed or the references do not vary), the references' spread and the
+    mean |aim - reference| (under ``error``)."""
+    pairs = [(h, a) for h, a in zip(refs, aims) if a is not None]
     out = {"episodes": len(pairs)}
     for i, axis in enumerate("xy"):
         h = np.array([p[0][i] for p in pairs], float)
@@ -110,8 +114,27 @@ def aim_follows_hole(holes, aims) -> dict:
         slope = float(np.polyfit(h, a, 1)[0]) if ok else None
         r = float(np.corrcoef(h, a)[0, 1]) if ok and a.std() > 0 else None
         out[axis] = {"slope": None if slope is None else round(slope, 2), "r": None if r is None else round(r, 2),
-                     "hole_sd_mm": round(1000 * float(h.std()), 1) if len(h) else None,
-                     "aim_error_mm": round(1000 * float(np.abs(a - h).mean()), 1) if len(h) else None}
+                     f"{ref}_sd_mm": round(1000 * float(h.std()), 1) if len(h) else None,
+                     error: round(1000 * float(np.abs(a - h).mean()), 1) if len(h) else None}
+    return out
+
+
+def aim_follows_hole(holes, aims) -> dict:
+    """Per axis, the slope and r of the aims on the holes across episodes (slope 1: goes where this
+    episode's hole is), the holes' spread and the mean aim error."""
+    return _aims_on(holes, aims, "hole", "aim_error_mm")
+
+
+def aim_follows_start(starts, aims, holes) -> dict:
+    """Per axis, the slope and r of the aims on where the held tip started (revision 3 starts it over the
+    sharpener: slope 1 is going straight down from there, 0 is going to one place whatever the start),
+    the mean sideways move, and ``straight_down_error_mm``: the aim error that going straight down would
+    have had (|start - hole|), to set against ``aim_follows_hole``'s."""
+    out = _aims_on(starts, aims, "start", "moved_sideways_mm")
+    pairs = [(s, h) for s, h, a in zip(starts, holes, aims) if a is not None]
+    for i, axis in enumerate("xy"):
+        d = [abs(s[i] - h[i]) for s, h in pairs]
+        out[axis]["straight_down_error_mm"] = round(1000 * float(np.mean(d)), 1) if d else None
     return out
 
 
@@ -152,7 +175,7 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
 
     with tempfile.TemporaryDirectory() as tmp:
         r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe)
-    rows, holes, aims = [], [], []
+    rows, holes, aims, starts = [], [], [], []
     for e in r["per_episode"]:
         t = {key: np.array(v) for key, v in trace[e["episode"]].items()}
         contact = both_pads(t)
@@ -162,16 +185,19 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
         h, a = hole_and_aim(contact, t["pencil_tip"], t["hole_pose"])
         holes.append(h)
         aims.append(a)
+        starts.append(t["pencil_tip"][0, :2])
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
                      "max_blade_force": round(float(t["blade_force"].max()), 2),
                      "progress": round(float(t["sharpen_progress"].max()), 2),
                      "hole_xy_mm": [round(1000 * float(v), 1) for v in holes[-1]],
+                     "start_xy_mm": [round(1000 * float(v), 1) for v in starts[-1]],
                      "aim_xy_mm": None if aims[-1] is None else [round(1000 * float(v), 1) for v in aims[-1]]})
     counts = {s: sum(row["stage"] == s for row in rows) for s in STAGES}
     return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
-            "furthest_stage": counts, "aim_follows_hole": aim_follows_hole(holes, aims), "per_episode": rows}
+            "furthest_stage": counts, "aim_follows_hole": aim_follows_hole(holes, aims),
+            "aim_follows_start": aim_follows_start(starts, aims, holes), "per_episode": rows}
 
 
 def main(argv=None) -> int:
