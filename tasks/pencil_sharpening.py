@@ -60,7 +60,9 @@ HOLDER_XY = (0.34, 0.17)
 HOLDER_INNER, HOLDER_H = 0.016, 0.06
 F_SHARP, F_SHARP_MAX = 2.0, 6.0  # N on the blade: below, it does not cut; above, it jams (no progress)
 F_WALL = 2.0  # N of lateral push on the walls, at most
-SHARP_STEPS = 30  # qualifying control steps to sharpen (1.5 s at 20 Hz)
+# qualifying control steps to sharpen (1.5 s at 20 Hz); progress adds 1/SHARP_STEPS per step, whose 30th
+# sum is 0.99999... in floating point, so a 31st step completes it (kept as is: revisions 2-3 were scored so)
+SHARP_STEPS = 30
 F_BREAK, F_WALL_BREAK = 25.0, 4.0
 BLOCK, BLADE = 1, 2  # the sharpener's links (sprung_body)
 SHARPENER_RGBA = (0.72, 0.18, 0.2, 1.0)

@@ -558,6 +558,8 @@ def test_pencil_trace_names_the_furthest_stage():
     assert furthest_stage(held, inside, hole, np.full(T, 9.0), zero) == "too hard"
     assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.full(T, 0.5)) == "in the window"
     assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.linspace(0, 1, T)) == "sharpened"
+    # the episode's own flag decides where it is known (float32 progress rounds 0.99999... up to 1.0)
+    assert furthest_stage(held, inside, hole, np.full(T, 3.0), np.linspace(0, 1, T), sharpened=False) == "in the window"
 
 
 def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):

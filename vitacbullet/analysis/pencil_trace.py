@@ -57,15 +57,17 @@ def held(contact, tip):
     return np.asarray(contact, bool) & (np.asarray(tip, float)[:, 2] > 0.02)
 
 
-def furthest_stage(contact, tip, hole, blade, progress) -> str:
+def furthest_stage(contact, tip, hole, blade, progress, sharpened: bool | None = None) -> str:
     """The furthest stage of one episode from its per-step arrays: ``contact`` (both pads, bool),
     ``tip`` (T, 3) pencil tip, ``hole`` (T, 4) hole x, y, top height, yaw, ``blade`` (T,) N,
-    ``progress`` (T,) in [0, 1]."""
+    ``progress`` (T,) in [0, 1]. ``sharpened``: the episode's own insert_sharpening flag, where known; it
+    decides, because the recorded progress is float32: the task's 30th step of 1/30 sums to 0.99999...,
+    short of its 1.0 (a 31st qualifying step completes it), which float32 rounds up to 1.0."""
     from vitacbullet.tasks.pencil_sharpening import F_SHARP, F_SHARP_MAX, FUNNEL, HOLE, PENCIL
 
     contact, tip, hole = np.asarray(contact, bool), np.asarray(tip, float), np.asarray(hole, float)
     blade, progress = np.asarray(blade, float), np.asarray(progress, float)
-    if progress.max(initial=0.0) >= 1.0:
+    if (progress.max(initial=0.0) >= 1.0) if sharpened is None else sharpened:
         return "sharpened"
     lifted = held(contact, tip)
     if not lifted.any():
@@ -179,7 +181,8 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
     for e in r["per_episode"]:
         t = {key: np.array(v) for key, v in trace[e["episode"]].items()}
         contact = both_pads(t)
-        stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"])
+        stage = furthest_stage(contact, t["pencil_tip"], t["hole_pose"], t["blade_force"], t["sharpen_progress"],
+                               sharpened=e["stages"]["insert_sharpening"])
         off, depth = tip_to_hole(t["pencil_tip"], t["hole_pose"])
         depth = np.where(off < HOLE, depth, -np.inf)  # over the hole only
         h, a = hole_and_aim(contact, t["pencil_tip"], t["hole_pose"])
