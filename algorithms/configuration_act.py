@@ -24,6 +24,7 @@ from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.schema import FUSIONS, TACTILE_REPRS
 
 ACT_FAMILY = ("act", "act_t", "tactile_act", "vitacmotor")
+ENSEMBLE_COEFF = 0.01  # ACT's temporal-ensemble coefficient: nearly a plain mean over the stored chunks
 
 # decoder_semantics: "all_layers" feeds every decoder layer in sequence (the fix); "first_layer_only"
 # reproduces the original ACT code, which read the first layer's output (act#10/#25/#52).
@@ -68,7 +69,7 @@ class ACTConfig:
     tactile_ref: str = "none"
     executor: str = "ensemble"  # "ensemble" (temporal ensembling, query every step) | "queue"
     n_action_steps: int = 0  # queue executor: actions run per chunk (0 = the whole chunk)
-    ensemble_coeff: float = 0.01
+    ensemble_coeff: float = ENSEMBLE_COEFF
     cameras: list = field(default_factory=list)
     pads: list = field(default_factory=list)
     proprio_dim: int = 14

@@ -165,8 +165,10 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 def _ensemble_setting(cfg) -> dict:
     """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
     option existed still match on --resume)."""
-    coeff = cfg.get("ensemble_coeff", 0.01)
-    return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != 0.01 else {}
+    from vitacbullet.algorithms.configuration_act import ENSEMBLE_COEFF
+
+    coeff = cfg.get("ensemble_coeff", ENSEMBLE_COEFF)
+    return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != ENSEMBLE_COEFF else {}
 
 
 def _batched_env(fns):

@@ -15,6 +15,7 @@ import math
 import torch
 from tensordict import TensorDict
 
+from vitacbullet.algorithms.configuration_act import ENSEMBLE_COEFF
 from vitacbullet.errors import VitacError
 
 
@@ -56,7 +57,7 @@ class ChunkQueue:
 
 
 class TemporalEnsemble:
-    def __init__(self, chunk_size: int, coeff: float = 0.01):
+    def __init__(self, chunk_size: int, coeff: float = ENSEMBLE_COEFF):
         self.k, self.coeff = int(chunk_size), float(coeff)
         self.buf = None  # (B, K, K, A): buf[b, j] = chunk predicted j steps ago
         self.count = None  # (B,) valid chunks in buf
@@ -86,7 +87,7 @@ class TemporalEnsemble:
         return (preds * w[..., None]).sum(1) / w.sum(1, keepdim=True)
 
 
-def make_executor(kind: str, chunk_size: int, n_action_steps: int = 0, coeff: float = 0.01):
+def make_executor(kind: str, chunk_size: int, n_action_steps: int = 0, coeff: float = ENSEMBLE_COEFF):
     if kind == "ensemble":
         return TemporalEnsemble(chunk_size, coeff)
     if kind == "queue":
@@ -152,9 +153,12 @@ class ChunkPolicy:
         if ensemble_coeff is not None:
             if not math.isfinite(ensemble_coeff):
                 raise VitacError(f"ensemble_coeff must be a finite number, got {ensemble_coeff}")
+            if c["executor"] != "ensemble":
+                raise VitacError(f"ensemble_coeff weights the temporal ensemble; this policy's executor is "
+                                 f"{c['executor']!r}: add --executor ensemble or drop --ensemble-coeff")
             c["ensemble_coeff"] = float(ensemble_coeff)
         self.executor = make_executor(c["executor"], c["chunk_size"], c.get("n_action_steps", 0),
-                                      c.get("ensemble_coeff", 0.01))
+                                      c.get("ensemble_coeff", ENSEMBLE_COEFF))
 
     def reset(self, env_ids=None, seeds=None):
         """``seeds`` (per reset row) is for policies that sample; the ACT family's inference is deterministic."""
@@ -228,7 +232,7 @@ def predict_rows(predict_row, rows) -> torch.Tensor:
     return torch.cat([predict_row(int(r)) for r in rows], 0)
 
 
-def exp_weights(n: int, coeff: float = 0.01) -> torch.Tensor:
+def exp_weights(n: int, coeff: float = ENSEMBLE_COEFF) -> torch.Tensor:
     """Normalized ensembling weights for n predictions, oldest first (for tests and docs)."""
     w = torch.tensor([math.exp(-coeff * i) for i in range(n)])
     return w / w.sum()

@@ -145,11 +145,11 @@ class PencilSharpening(Task):
         pin = c.createConstraint(pencil, -1, -1, -1, c.JOINT_FIXED, [0, 0, 0], [0, 0, 0], centre.tolist())
         self.arm.apply(np.concatenate([self.arm.q_target, [0.0]]))  # squeeze
         hold = GraspHold(c, self.arm, pencil, settle_steps=6, follow=True)
-        for _ in range(48):
+        for _ in range(4 * self.rig.substeps):  # four control steps' time for the pads to close
             c.stepSimulation()
         c.removeConstraint(pin)
         for _ in range(10):  # ten control steps: the grip settles and the hold is made
-            for _ in range(12):
+            for _ in range(self.rig.substeps):
                 c.stepSimulation()
             hold.update()
         self.pencil = pencil

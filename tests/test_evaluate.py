@@ -78,6 +78,8 @@ def test_executor_override_is_recorded_and_checked(tiny_checkpoint, tmp_path):
     assert read_json(tmp_path / "e" / "settings.json")["ensemble_coeff"] == -0.5
     with pytest.raises(VitacError, match="ensemble_coeff must be a finite number"):
         evaluate(tiny_checkpoint, 1, tmp_path / "nan", max_steps=3, progress=False, ensemble_coeff=float("nan"))
+    with pytest.raises(VitacError, match="ensemble_coeff weights the temporal ensemble"):  # a queue has no weights
+        evaluate(tiny_checkpoint, 1, tmp_path / "qc", max_steps=3, progress=False, executor="queue", ensemble_coeff=-0.3)
 
 
 def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
