@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import check_task_revision, task_class
 
 TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
@@ -226,11 +226,13 @@ class Benchmark:
         finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
         t0 = time.time()
         cells = list(dict.fromkeys(c for cs in self.cells.values() for c in cs))  # unique, in plan order
-        if not report_only and self.jobs > 1:
-            self._run_parallel(cells)
-        elif not report_only:
-            for cell in cells:
-                self.evaluate(*cell)
+        if not report_only:  # one benchmark per --out at a time (a report-only run only reads the cells)
+            with exclusive_dir(self.out, "a benchmark"):
+                if self.jobs > 1:
+                    self._run_parallel(cells)
+                else:
+                    for cell in cells:
+                        self.evaluate(*cell)
         report = self.report()
         report["wall_seconds_this_run"] = round(time.time() - t0, 1)
         write_json_atomic(self.out / "benchmark.json", report)
@@ -277,9 +279,10 @@ class Benchmark:
 
     def report(self) -> dict:
         rep = {"preset": self.preset, "episodes_per_cell": self.episodes}
-        cell_seconds = 0.0
-        for f in self.out.rglob("cell.json"):
-            cell_seconds += read_json(f, "benchmark cell")["seconds"]
+        # only the benchmark's own cell folders: results/ also keeps old revisions' cells in other folders
+        cell_seconds = sum(read_json(f, "benchmark cell")["seconds"]
+                           for pattern in ("demos/*/cell.json", "runs/*/*/cell.json", "evals/*/*/*/cell.json")
+                           for f in self.out.glob(pattern))
         for name, cells in self.cells.items():
             rows = []
             labels = {m: lab for lab, m in TABLES[name]["rows"].items()}

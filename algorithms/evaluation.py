@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
@@ -74,6 +74,7 @@ def summarize(episodes: list, stages: tuple) -> dict:
     return out
 
 
+@holds_dir("out", "an evaluation")
 def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,

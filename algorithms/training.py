@@ -46,6 +46,7 @@ from tensordict import TensorDict
 
 from vitacbullet.algorithms import checkpoint as ckpt
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.io import holds_dir
 from vitacbullet.tasks import check_task_revision
 
 
@@ -83,6 +84,7 @@ def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) ->
     return {k: v / max(1, n) for k, v in sums.items()}
 
 
+@holds_dir("out", "a training")
 def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
           options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
           stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None) -> dict:

@@ -22,3 +22,60 @@ def test_atomic_write_keeps_old_file_and_uses_umask_mode(tmp_path):
         write_bytes_atomic(p, None)  # fails inside the write: the temp file is removed, the old file kept
     assert json.loads(p.read_text()) == {"a": 1}
     assert [f.name for f in tmp_path.iterdir()] == ["r.json"]
+
+
+HOLDER = """
+import sys, time
+from vitacbullet.io import exclusive_dir
+with exclusive_dir(sys.argv[1], "a test holder"):
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+def _hold_in_another_process(path):
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", HOLDER, str(path)], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "held"
+    return p
+
+
+def test_an_output_folder_is_written_by_one_process_at_a_time(tmp_path, tiny_demos, tiny_checkpoint):
+    """A second training, evaluation or benchmark into a folder another process is writing to is
+    refused with an error that says so; once that process is killed, the folder is free again (the
+    kernel drops the lock), and a resume goes on."""
+    from vitacbullet.algorithms.benchmark import Benchmark
+    from vitacbullet.algorithms.evaluation import evaluate
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.errors import VitacError
+
+    run, ev, bench = tmp_path / "run", tmp_path / "ev", tmp_path / "bench"
+    holders = [_hold_in_another_process(d) for d in (run, ev, bench)]
+    try:
+        with pytest.raises(VitacError, match="in use by another process"):
+            train("act", tiny_demos[0], run, preset="tiny", steps=1, progress=False)
+        with pytest.raises(VitacError, match="in use by another process"):
+            evaluate(tiny_checkpoint, 1, ev, progress=False, max_steps=2)
+        b = Benchmark(bench, preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"],
+                      tables=["table1"], progress=False)
+        with pytest.raises(VitacError, match="in use by another process"):
+            b.run()
+        b.run(report_only=True)  # reading the finished cells needs no lock
+    finally:
+        for h in holders:
+            h.kill()
+            h.wait()
+    assert not any(run.iterdir())  # the refused training wrote nothing
+    train("act", tiny_demos[0], run, preset="tiny", steps=1, progress=False)  # free after the kill
+    evaluate(tiny_checkpoint, 1, ev, progress=False, max_steps=2)
+
+
+def test_a_refused_or_failed_job_leaves_no_empty_folder(tmp_path):
+    from vitacbullet.algorithms.training import train
+    from vitacbullet.errors import VitacError
+
+    with pytest.raises(VitacError):
+        train("act", tmp_path / "no_such_demos", tmp_path / "run", preset="tiny", steps=1, progress=False)
+    assert not (tmp_path / "run").exists()

@@ -1,6 +1,10 @@
-"""Atomic file writes: a killed job leaves either the old file or the new one, never half of one."""
+"""Atomic file writes (a killed job leaves either the old file or the new one, never half of one), and
+output folders held by one process at a time."""
 from __future__ import annotations
 
+import contextlib
+import functools
+import inspect
 import json
 import os
 import tempfile
@@ -56,3 +60,50 @@ def read_json(path, what: str = "file"):
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise VitacError(f"{what} {path} is corrupt ({e}); delete it and recreate it") from None
+
+
+@contextlib.contextmanager
+def exclusive_dir(path, what: str):
+    """Hold output folder ``path`` (made if missing) for this process while the block runs. A second
+    process asking for the same folder gets a clear error instead of writing into it at the same time
+    (two trainings of one benchmark cell would interleave their checkpoints). It is an flock on the
+    folder itself: nothing is written into it, and the kernel drops the lock when the process dies, so
+    a ``--resume`` after a kill never meets a stale lock. A folder the block leaves empty is removed
+    again, so bad input leaves nothing behind. Where flock is missing (Windows), nothing is locked."""
+    from vitacbullet.errors import VitacError
+
+    path = Path(path)
+    made = not path.exists()
+    path.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX
+        fcntl = None
+    fd = os.open(path, os.O_RDONLY) if fcntl else None
+    try:
+        if fd is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise VitacError(f"{path} is in use by another process, so {what} cannot write there now; wait "
+                                 "for that process to finish or stop it, then rerun (with --resume to keep its "
+                                 "work)") from None
+        yield path
+    finally:
+        if fd is not None:
+            os.close(fd)
+        if made and path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+
+
+def holds_dir(arg: str, what: str):
+    """Decorator: the call holds its output folder, the argument named ``arg`` (``exclusive_dir``)."""
+    def wrap(fn):
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            with exclusive_dir(sig.bind(*args, **kwargs).arguments[arg], what):
+                return fn(*args, **kwargs)
+        return call
+    return wrap

@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDict
 
 from vitacbullet.errors import VitacError
-from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import failure_counts, failure_names, task_class
 
 # paper demo counts (Table 1)
@@ -119,12 +119,13 @@ class DemoRecorder:
     def run(self) -> dict:
         if self.complete:
             return read_json(self.out / "meta.json", "dataset metadata")
-        done = self.finished()
-        if self._enough(done) is None:
-            self._collect(done)
+        with exclusive_dir(self.out, "a demo recording"):
             done = self.finished()
-        kept = self._enough(done)
-        return self._consolidate(kept, done)
+            if self._enough(done) is None:
+                self._collect(done)
+                done = self.finished()
+            kept = self._enough(done)
+            return self._consolidate(kept, done)
 
     def _collectors(self, done: dict):
         from torchrl.collectors import Collector, MultiSyncCollector
