@@ -67,9 +67,14 @@ def bar_charts(report: dict, out: Path) -> list:
             continue
         tasks = list(dict.fromkeys(r["task"] for r in rows))
         fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+
+        def label(r):
+            return r["label"] if name != "robustness" else f"{r['label']}, {_condition(r)}"
+        # one colour per row label in every panel, also where a task lacks some rows
+        colours = {lab: f"C{k % 10}" for k, lab in enumerate(dict.fromkeys(label(r) for r in rows))}
         for ax, task in zip(axes[0], tasks):
             trs = [r for r in rows if r["task"] == task]
-            labels = [r["label"] if name != "robustness" else f"{r['label']}, {_condition(r)}" for r in trs]
+            labels = [label(r) for r in trs]
             # grouped bars: one group per stage, one bar per method (robustness: per method and condition)
             stages = list(trs[0]["stages"])
             width = 0.8 / len(trs)
@@ -78,7 +83,7 @@ def bar_charts(report: dict, out: Path) -> list:
                 err = [[100 * (r["stages"][s]["success"] - r["stages"][s]["ci95"][0]) for s in stages],
                        [100 * (r["stages"][s]["ci95"][1] - r["stages"][s]["success"]) for s in stages]]
                 xs = [i + (j - (len(trs) - 1) / 2) * width for i in range(len(stages))]
-                ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab)
+                ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab, color=colours[lab])
             ax.set_xticks(range(len(stages)), [STAGE_LABELS.get(s, s) for s in stages], fontsize=7)
             ax.set_ylim(0, 105)
             ax.set_ylabel("success (%), Wilson 95 % CI")
