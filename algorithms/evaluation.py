@@ -82,8 +82,9 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              ensemble_coeff: float | None = None) -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
-    ``observe(k, row)``: called with episode k's observation row before every action, for analyses
-    that record what a policy did step by step (``bulb_yaw --trace``).
+    ``observe(k, row)``: called at every step with episode k's row: the observation and the ``action``
+    the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
+    --trace``, ``pencil_trace``).
     """
     from tqdm import tqdm
 
@@ -208,10 +209,12 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
             for i, k in enumerate(attempts):
                 if k < video and k in remaining:
                     frames[i].append(compose_frame(td[i], caption=f"episode {k}  step {int(steps[i])}"))
-                if observe is not None and k in remaining:
-                    observe(k, td[i])
             with torch.no_grad():
                 td = policy.act(td)
+            if observe is not None:
+                for i, k in enumerate(attempts):
+                    if k in remaining:
+                        observe(k, td[i])
             td, td_next = env.step_and_maybe_reset(td)
             steps += 1
             nxt = td["next"]

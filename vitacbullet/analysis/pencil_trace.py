@@ -27,6 +27,11 @@ sharpener): slope 1 is going straight down, 0 is going to one place whatever the
 
 ``--demos`` scores a demo dataset's expert the same way (its reference: a slope of 1).
 
+Does the policy keep its grip? ``release_commands``: the steps, while both pads hold the pencil and before
+it is sharpened, at which the gripper command (a target opening) is wider than the fingers' opening on the
+pencil, so the fingers are told to let go of it. The demos' expert commands 0 mm (closed) until it puts
+the pencil away, so a demo dataset counts none; every such step of a policy's is a chance to drop it.
+
     python -m vitacbullet.analysis.pencil_trace RUN [--episodes 15] [--out F.json]
     python -m vitacbullet.analysis.pencil_trace DATA --demos [--out F.json]
 """
@@ -36,9 +41,27 @@ import argparse
 
 import numpy as np
 
+from vitacbullet.schema import ARM_DOF
+
 AIM_RADIUS = 0.03  # m: how near the hole a held tip counts as going for it
+GRIPPER = ARM_DOF  # the gripper's index in the action (its target opening) and in the proprio (its opening)
 STAGES = ("no grasp", "not at the hole", "not in the hole", "not on the blade", "too light", "too hard",
           "in the window", "sharpened")
+
+
+def release_commands(contact, commanded, opening, progress) -> np.ndarray:
+    """Per step: both pads hold the pencil (``contact``), it is not sharpened yet (``progress`` < 1), and
+    the gripper's ``commanded`` opening is wider than its ``opening`` on the pencil (both in m): the
+    command lets go of an unsharpened pencil."""
+    return (np.asarray(contact, bool) & (np.asarray(progress, float) < 1.0)
+            & (np.asarray(commanded, float) > np.asarray(opening, float)))
+
+
+def _grip_summary(release, commanded, contact) -> dict:
+    held = np.asarray(contact, bool)
+    steps = np.flatnonzero(release)
+    return {"release_commands": int(len(steps)), "first_release_step": int(steps[0]) if len(steps) else None,
+            "max_command_while_held_mm": round(1000 * float(np.asarray(commanded)[held].max()), 2) if held.any() else None}
 
 
 def tip_to_hole(tip, hole):
@@ -148,12 +171,23 @@ def demo_aims(data) -> dict:
     td, meta = load_dataset(data)
     if meta.get("task") != "pencil_sharpening":
         raise VitacError(f"{data} holds {meta.get('task')!r} demos; --demos needs a pencil_sharpening dataset")
-    p = {k: td.get(("privileged", k)).numpy() for k in ("contact_left", "contact_right", "pencil_tip", "hole_pose")}
+    p = {k: td.get(("privileged", k)).numpy()
+         for k in ("contact_left", "contact_right", "pencil_tip", "hole_pose", "sharpen_progress")}
     contact, episode = both_pads(p), td["episode"].numpy()
-    pairs = [hole_and_aim(contact[m], p["pencil_tip"][m], p["hole_pose"][m])
-             for m in (episode == e for e in np.unique(episode))]
+    commanded, opening = td["action"][..., GRIPPER].numpy(), td["proprio"][..., GRIPPER].numpy()
+    masks = [episode == e for e in np.unique(episode)]
+    pairs = [hole_and_aim(contact[m], p["pencil_tip"][m], p["hole_pose"][m]) for m in masks]
     holes, aims = [h for h, _ in pairs], [a for _, a in pairs]
-    return {"data": str(data), "episodes": len(holes), "aim_follows_hole": aim_follows_hole(holes, aims)}
+    grips = [_grip_summary(release_commands(contact[m], commanded[m], opening[m], p["sharpen_progress"][m]),
+                           commanded[m], contact[m]) for m in masks]
+    return {"data": str(data), "episodes": len(holes), "aim_follows_hole": aim_follows_hole(holes, aims),
+            **_grip_totals(grips)}
+
+
+def _grip_totals(grips) -> dict:
+    return {"episodes_with_release_commands": sum(g["release_commands"] > 0 for g in grips),
+            "release_commands_per_episode": round(float(np.mean([g["release_commands"] for g in grips])), 2)
+            if grips else None}
 
 
 def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -> dict:
@@ -174,6 +208,8 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
     def observe(k, row):
         for key in keys:
             trace[k][key].append(np.asarray(row["privileged", key], dtype=float))
+        trace[k]["commanded"].append(float(row["action"][GRIPPER]))
+        trace[k]["opening"].append(float(row["proprio"][GRIPPER]))
 
     with tempfile.TemporaryDirectory() as tmp:
         r = evaluate(checkpoint, episodes, tmp, max_steps=max_steps, progress=False, observe=observe)
@@ -189,6 +225,8 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
         holes.append(h)
         aims.append(a)
         starts.append(t["pencil_tip"][0, :2])
+        grip = _grip_summary(release_commands(contact, t["commanded"], t["opening"], t["sharpen_progress"]),
+                             t["commanded"], contact)
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
@@ -196,11 +234,12 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
                      "progress": round(float(t["sharpen_progress"].max()), 2),
                      "hole_xy_mm": [round(1000 * float(v), 1) for v in holes[-1]],
                      "start_xy_mm": [round(1000 * float(v), 1) for v in starts[-1]],
-                     "aim_xy_mm": None if aims[-1] is None else [round(1000 * float(v), 1) for v in aims[-1]]})
+                     "aim_xy_mm": None if aims[-1] is None else [round(1000 * float(v), 1) for v in aims[-1]],
+                     **grip})
     counts = {s: sum(row["stage"] == s for row in rows) for s in STAGES}
     return {"checkpoint": str(checkpoint), "policy": r.get("policy"), "episodes": len(rows),
             "furthest_stage": counts, "aim_follows_hole": aim_follows_hole(holes, aims),
-            "aim_follows_start": aim_follows_start(starts, aims, holes), "per_episode": rows}
+            "aim_follows_start": aim_follows_start(starts, aims, holes), **_grip_totals(rows), "per_episode": rows}
 
 
 def main(argv=None) -> int:
