@@ -596,7 +596,7 @@ def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
 def test_pencil_trace_counts_commands_that_let_go():
     """A release command is a held, unsharpened pencil whose gripper target is wider than the fingers'
     opening on it; a command inside the pencil's width, one while not held, or one after sharpening is not."""
-    from vitacbullet.analysis.pencil_trace import _grip_summary, release_commands
+    from vitacbullet.analysis.pencil_trace import grip_summary, release_commands
 
     contact = np.array([True, True, True, False, True])
     commanded = np.array([0.0, 0.004, 0.001, 0.01, 0.004])
@@ -604,7 +604,7 @@ def test_pencil_trace_counts_commands_that_let_go():
     progress = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
     release = release_commands(contact, commanded, opening, progress)
     assert release.tolist() == [False, True, False, False, False]
-    assert _grip_summary(release, commanded, contact) == {"release_commands": 1, "first_release_step": 1,
-                                                          "max_command_while_held_mm": 4.0}
-    assert _grip_summary(release_commands(contact, np.zeros(5), opening, progress), np.zeros(5), contact)[
+    assert grip_summary(contact, commanded, opening, progress) == {"release_commands": 1, "first_release_step": 1,
+                                                                   "max_command_while_held_mm": 4.0}
+    assert grip_summary(contact, np.zeros(5), opening, progress)[
         "first_release_step"] is None  # the demos' expert: closed until it puts the pencil away

@@ -57,9 +57,10 @@ def release_commands(contact, commanded, opening, progress) -> np.ndarray:
             & (np.asarray(commanded, float) > np.asarray(opening, float)))
 
 
-def _grip_summary(release, commanded, contact) -> dict:
+def grip_summary(contact, commanded, opening, progress) -> dict:
+    """One episode's ``release_commands`` (count, first step) and its widest command while held, in mm."""
     held = np.asarray(contact, bool)
-    steps = np.flatnonzero(release)
+    steps = np.flatnonzero(release_commands(contact, commanded, opening, progress))
     return {"release_commands": int(len(steps)), "first_release_step": int(steps[0]) if len(steps) else None,
             "max_command_while_held_mm": round(1000 * float(np.asarray(commanded)[held].max()), 2) if held.any() else None}
 
@@ -178,8 +179,7 @@ def demo_aims(data) -> dict:
     masks = [episode == e for e in np.unique(episode)]
     pairs = [hole_and_aim(contact[m], p["pencil_tip"][m], p["hole_pose"][m]) for m in masks]
     holes, aims = [h for h, _ in pairs], [a for _, a in pairs]
-    grips = [_grip_summary(release_commands(contact[m], commanded[m], opening[m], p["sharpen_progress"][m]),
-                           commanded[m], contact[m]) for m in masks]
+    grips = [grip_summary(contact[m], commanded[m], opening[m], p["sharpen_progress"][m]) for m in masks]
     return {"data": str(data), "episodes": len(holes), "aim_follows_hole": aim_follows_hole(holes, aims),
             **_grip_totals(grips)}
 
@@ -225,8 +225,7 @@ def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -
         holes.append(h)
         aims.append(a)
         starts.append(t["pencil_tip"][0, :2])
-        grip = _grip_summary(release_commands(contact, t["commanded"], t["opening"], t["sharpen_progress"]),
-                             t["commanded"], contact)
+        grip = grip_summary(contact, t["commanded"], t["opening"], t["sharpen_progress"])
         rows.append({"episode": e["episode"], "steps": int(len(contact)), "failure": e["failure"], "stage": stage,
                      "held_steps": int(contact.sum()), "closest_to_hole_mm": round(1000 * float(off.min()), 1),
                      "max_depth_in_hole_mm": round(1000 * float(depth.max()), 1) if np.isfinite(depth.max()) else None,
