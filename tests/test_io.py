@@ -79,3 +79,7 @@ def test_a_refused_or_failed_job_leaves_no_empty_folder(tmp_path):
     with pytest.raises(VitacError):
         train("act", tmp_path / "no_such_demos", tmp_path / "run", preset="tiny", steps=1, progress=False)
     assert not (tmp_path / "run").exists()
+    (tmp_path / "file").write_text("keep me")
+    with pytest.raises(VitacError, match="is a file, not a folder"):  # an --out that is a file: named, kept
+        train("act", tmp_path / "no_such_demos", tmp_path / "file", preset="tiny", steps=1, progress=False)
+    assert (tmp_path / "file").read_text() == "keep me"

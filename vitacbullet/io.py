@@ -73,6 +73,8 @@ def exclusive_dir(path, what: str):
     from vitacbullet.errors import VitacError
 
     path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise VitacError(f"{path} is a file, not a folder; {what} writes a folder there: choose another --out")
     made = not path.exists()
     path.mkdir(parents=True, exist_ok=True)
     try:
