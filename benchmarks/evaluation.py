@@ -17,7 +17,7 @@ from pathlib import Path
 
 
 def _checkpoint(tmp: Path) -> Path:
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.training.loop import train
     from vitacbullet.data.synthetic import write_synthetic_dataset
     from vitacbullet.io import read_json, write_json_atomic
 
@@ -31,7 +31,7 @@ def _checkpoint(tmp: Path) -> Path:
 def _evaluate(ckpt, out, workers: int, max_steps: int) -> tuple:
     """(env steps taken, start, end); module-level: the side-by-side case runs it in spawned
     processes, and its clock starts after the imports so that process start-up is not counted."""
-    from vitacbullet.algorithms.evaluation import evaluate
+    from vitacbullet.evaluation.rollout import evaluate
 
     t0 = time.time()
     r = evaluate(ckpt, 2, out, workers=workers, max_steps=max_steps, progress=False)

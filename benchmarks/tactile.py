@@ -22,7 +22,7 @@ def _time_reads(sensor, n):
 
 
 def run(quick: bool = False) -> dict:
-    from vitacbullet.tactile import ProbeRig
+    from vitacbullet.sim.probe import ProbeRig
 
     n = 30 if quick else 300
     fps, breakdown, fps_flat = {}, {}, {}

@@ -12,7 +12,7 @@ import time
 import cv2
 import numpy as np
 
-from vitacbullet.analysis.synthetic import MarkerPattern, imprint_height, radial_dilation
+from vitacbullet.tactile.synthetic import MarkerPattern, imprint_height, radial_dilation
 from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC, FlowEstimator, Preprocess
 
 

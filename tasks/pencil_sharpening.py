@@ -22,7 +22,7 @@ without progress), regulates the blade force, and moves sideways along the walls
 
 Revision 2 (session 15): revision 1's walls were rigid and fixed, its blade at one height, its hole
 without a chamfer; its force-feedback expert failed at 2 mrad of joint noise (README, session 14), so
-success was decided by precision. Now (``python -m vitacbullet.analysis.expert_tolerance``) the expert
+success was decided by precision. Now (``python -m vitacbullet.diagnostics.expert_tolerance``) the expert
 succeeds at 4 and 6 mrad while the touch-blind expert (``--blind``), pressing to where the blade
 usually is, fails on most blades.
 

@@ -7,7 +7,7 @@ the episode fails ("excessive force"). The board is the soft side of the contact
 about 1 mm per newton, so the erasing window is ~5 mm deep and a touch-blind press to the nominal height
 misses it on most boards.
 
-Why these numbers (measured with ``python -m vitacbullet.analysis.expert_tolerance`` and a touch-blind
+Why these numbers (measured with ``python -m vitacbullet.diagnostics.expert_tolerance`` and a touch-blind
 variant of the expert; README "whiteboard revision"): an earlier board of ~0.2 mm/N with failure at
 F_MAX passed the force-feedback expert in 0 of 6 episodes at 2 mrad of joint noise, far below a learned
 policy's ~4 mrad error, so erasing success was decided by luck, not by sensing. The present board passes

@@ -12,7 +12,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from vitacbullet.analysis.synthetic import MarkerPattern, gaussian_shear, imprint_height, radial_dilation
+from vitacbullet.tactile.synthetic import MarkerPattern, gaussian_shear, imprint_height, radial_dilation
 
 HW = (48, 64)
 

@@ -3,10 +3,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from vitacbullet.algorithms.checkpoint import load_policy
-from vitacbullet.algorithms.executor import ChunkQueue, TemporalEnsemble, exp_weights
-from vitacbullet.algorithms.modeling_act import ACTPolicy
-from vitacbullet.algorithms.training import train
+from vitacbullet.training.checkpoint import load_policy
+from vitacbullet.algorithms.common.executor import ChunkQueue, TemporalEnsemble, exp_weights
+from vitacbullet.algorithms.act.modeling_act import ACTPolicy
+from vitacbullet.training.loop import train
 from vitacbullet.data.dataset import action_chunks, dataset_info, key_tuple, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
@@ -283,7 +283,7 @@ def test_tactile_ref_online_matches_offline(small):
 
 
 def test_encoder_spread_falls_to_zero_for_an_input_that_never_changes(small):
-    from vitacbullet.analysis.encoder_spread import encoder_spread
+    from vitacbullet.diagnostics.encoder_spread import encoder_spread
 
     p, td = _policy(small, "tactile_act")
     fresh = encoder_spread(p, td, frames=16)

@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from vitacbullet.algorithms.benchmark import Benchmark, plan
+from vitacbullet.benchmark.cells import Benchmark, plan
 from vitacbullet.errors import VitacError
 
 
@@ -91,8 +91,8 @@ def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
     """``jobs=2`` runs cells in spawned processes; with the same torch thread count per training (the
     count changes numerics, so it is fixed per cell), every checkpoint and evaluation episode equals a
     one-job run's, each evaluation follows its own training, and the cells record their threads."""
-    import vitacbullet.algorithms.benchmark as bm
-    from vitacbullet.algorithms.checkpoint import load_weights, resolve_checkpoint
+    import vitacbullet.benchmark.cells as bm
+    from vitacbullet.training.checkpoint import load_weights, resolve_checkpoint
 
     kw = dict(preset="tiny", episodes=2, tasks=["whiteboard_erasing"], methods=["act", "tactile_act"],
               demo_episodes=1, tables=["table1"], steps=3, max_steps=4, progress=False, workers=1)

@@ -5,9 +5,9 @@ import os
 import pytest
 import torch
 
-from vitacbullet.algorithms.checkpoint import (load_policy, load_weights, resolve_checkpoint, save_checkpoint)
-from vitacbullet.algorithms.modeling_act import ACTPolicy
-from vitacbullet.algorithms.training import train
+from vitacbullet.training.checkpoint import (load_policy, load_weights, resolve_checkpoint, save_checkpoint)
+from vitacbullet.algorithms.act.modeling_act import ACTPolicy
+from vitacbullet.training.loop import train
 from vitacbullet.data.dataset import dataset_info, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
@@ -112,7 +112,7 @@ def test_weights_from_another_config_are_a_clear_error(saved):
 
 @pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def test_missing_checkpoint_and_corrupt_train_state(saved, tmp_path):
-    from vitacbullet.algorithms.checkpoint import load_train_state
+    from vitacbullet.training.checkpoint import load_train_state
 
     with pytest.raises(VitacError, match="holds no checkpoint"):
         load_policy(tmp_path)
@@ -154,7 +154,7 @@ def test_cli_train_and_one_line_error(data, tmp_path, capsys):
 def test_grad_clip_zero_means_no_clipping(data, tmp_path):
     from safetensors.torch import load_file
 
-    from vitacbullet.algorithms.checkpoint import resolve_checkpoint
+    from vitacbullet.training.checkpoint import resolve_checkpoint
 
     train("act", data, tmp_path / "a", preset="tiny", steps=1, options={"grad_clip": 0}, progress=False)
     train("act", data, tmp_path / "b", preset="tiny", steps=1, options={"grad_clip": 1e9}, progress=False)

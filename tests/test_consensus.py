@@ -2,10 +2,10 @@
 import pytest
 import torch
 
-from vitacbullet.algorithms import checkpoint
-from vitacbullet.algorithms.modeling_consensus import PolicyConsensus
-from vitacbullet.algorithms.modeling_diffusion import DiffusionPolicy
-from vitacbullet.algorithms.training import train as train_loop
+from vitacbullet.training import checkpoint
+from vitacbullet.algorithms.consensus.modeling_consensus import PolicyConsensus
+from vitacbullet.algorithms.diffusion.modeling_diffusion import DiffusionPolicy
+from vitacbullet.training.loop import train as train_loop
 from vitacbullet.data.dataset import BatchSpec, dataset_info, fixed_batches, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
@@ -146,7 +146,7 @@ def test_consensus_trains_in_the_loop_and_acts(data, tmp_path):
 
 def test_consensus_cpu_preset_uses_two_level_experts():
     """Two experts per denoising step: the cpu preset halves each U-Net's depth, not DP's (latency budget)."""
-    from vitacbullet.algorithms.configuration_diffusion import ConsensusConfig, DiffusionConfig
+    from vitacbullet.algorithms.diffusion.configuration_diffusion import ConsensusConfig, DiffusionConfig
 
     dims = dict(action_dim=7, proprio_dim=14)
     assert ConsensusConfig.from_preset("cpu", **dims).down_dims == (32, 64)
@@ -161,7 +161,7 @@ def test_cpu_training_steps_dp_and_consensus(data):
     """DP's cpu preset trains 9000 steps (it grasped nothing at 4000); Policy Consensus keeps 4000 (its
     steps cost ~1.8x); an explicit option still wins."""
     _, _, info = data
-    from vitacbullet.algorithms.configuration_diffusion import ConsensusConfig, DiffusionConfig, make_config
+    from vitacbullet.algorithms.diffusion.configuration_diffusion import ConsensusConfig, DiffusionConfig, make_config
 
     assert make_config(DiffusionConfig, "dp", "cpu", info, {})[1]["steps"] == 9000
     assert make_config(ConsensusConfig, "policy_consensus", "cpu", info, {})[1]["steps"] == 4000

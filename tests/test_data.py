@@ -131,7 +131,7 @@ def test_cue_probe_reads_a_drawn_angle_and_not_a_shuffled_one(tmp_path, capsys):
     drawn in every third-view frame (readable), the same labels shuffled across episodes are not."""
     import numpy as np
 
-    from vitacbullet.analysis.cue_probe import cue_probe, main
+    from vitacbullet.diagnostics.cue_probe import cue_probe, main
     from vitacbullet.io import read_json, write_json_atomic
 
     src = write_synthetic_dataset(tmp_path / "src", episodes=24, steps=20, camera_hw=(24, 24), vary_length=False)

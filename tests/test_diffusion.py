@@ -5,12 +5,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from vitacbullet.algorithms import checkpoint
-from vitacbullet.algorithms.configuration_diffusion import DiffusionConfig
-from vitacbullet.algorithms.ema import EMA, ema_decay
-from vitacbullet.algorithms.modeling_diffusion import DiffusionPolicy
-from vitacbullet.algorithms.schedulers import NoiseSchedule
-from vitacbullet.algorithms.training import train as train_loop
+from vitacbullet.training import checkpoint
+from vitacbullet.algorithms.diffusion.configuration_diffusion import DiffusionConfig
+from vitacbullet.algorithms.common.ema import EMA, ema_decay
+from vitacbullet.algorithms.diffusion.modeling_diffusion import DiffusionPolicy
+from vitacbullet.algorithms.common.schedulers import NoiseSchedule
+from vitacbullet.training.loop import train as train_loop
 from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, fixed_batches, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 from vitacbullet.errors import VitacError
@@ -337,7 +337,7 @@ def test_training_loop_checkpoint_round_trip_and_bit_exact_resume_with_ema(tmp_p
 def test_image_encoder_features_all_carry_gradient():
     """Every output feature of the keypoint encoder reaches the backbone (robomimic's VisualCore has no
     activation after its projection; a ReLU there zeroed, and froze, about half the features)."""
-    from vitacbullet.algorithms.modeling_diffusion import ImageEncoder
+    from vitacbullet.algorithms.diffusion.modeling_diffusion import ImageEncoder
 
     torch.manual_seed(0)
     enc = ImageEncoder(3, 8, 8, 16)

@@ -3,8 +3,8 @@ import json
 
 import pytest
 
-from vitacbullet.algorithms.evaluation import evaluate, results_markdown
-from vitacbullet.algorithms.stats import wilson_interval
+from vitacbullet.evaluation.rollout import evaluate, results_markdown
+from vitacbullet.evaluation.stats import wilson_interval
 from vitacbullet.errors import VitacError
 from vitacbullet.io import read_json
 
@@ -84,7 +84,7 @@ def test_executor_override_is_recorded_and_checked(tiny_checkpoint, tmp_path):
 
 def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
     """Each episode samples its diffusion noise from its own seeded generator (not one shared by the batch)."""
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.training.loop import train
 
     ckpt = tmp_path / "dp"
     train("dp", tiny_demos[0], ckpt, preset="tiny", steps=2, progress=False)
@@ -94,8 +94,8 @@ def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
 
 
 def test_touch_sensitivity_sees_touch_only_where_a_policy_reads_it(tiny_demos, tiny_checkpoint, tmp_path):
-    from vitacbullet.algorithms.training import train
-    from vitacbullet.analysis.touch_sensitivity import touch_sensitivity
+    from vitacbullet.training.loop import train
+    from vitacbullet.diagnostics.touch_sensitivity import touch_sensitivity
 
     run = tmp_path / "vm"
     train("vitacmotor", tiny_demos[0], run, preset="tiny", steps=2, progress=False)
@@ -113,7 +113,7 @@ def test_eval_env_layout_comes_from_the_checkpoint():
     """The env is made at the resolutions the policy was trained on, whichever tactile key it reads:
     a flows-only policy (the cumulative representation) too, and from the dataset's record when no
     tactile key fixes it."""
-    from vitacbullet.algorithms.evaluation import env_kwargs_for
+    from vitacbullet.evaluation.rollout import env_kwargs_for
 
     flows_only = {"obs_shapes": {"pixels/third": [24, 24, 3], "flow/left/cumulative": [18, 24, 2]}}
     assert env_kwargs_for(flows_only) == {"camera_hw": (24, 24), "tactile_hw": (18, 24)}
@@ -127,7 +127,7 @@ def test_eval_env_layout_comes_from_the_checkpoint():
 def test_eval_refuses_another_layout_cleanly(tiny_checkpoint, tmp_path, monkeypatch, workers):
     """An env at other resolutions than the training data is refused with the layout error itself
     (the batched env is closed quietly even though its workers never started)."""
-    from vitacbullet.algorithms import evaluation
+    from vitacbullet.evaluation import rollout as evaluation
 
     real = evaluation.env_kwargs_for
     monkeypatch.setattr(evaluation, "env_kwargs_for", lambda cfg: dict(real(cfg), camera_hw=(30, 40)))
@@ -138,7 +138,7 @@ def test_eval_refuses_another_layout_cleanly(tiny_checkpoint, tmp_path, monkeypa
 def test_paired_comparison_of_two_evaluations(tmp_path):
     """A constant per-episode shift gives exactly that difference and interval; episode order in the
     files does not matter; evaluations on other seeds are refused; the CLI prints the difference."""
-    from vitacbullet.algorithms.stats import compare_evals, paired_bootstrap
+    from vitacbullet.evaluation.stats import compare_evals, paired_bootstrap
     from vitacbullet.cli import main
 
     base = [0.1, 0.5, 0.0, 0.9, 0.3]
@@ -169,7 +169,7 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
 def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos, tiny_checkpoint, tmp_path, monkeypatch):
     """After a task's scene changes (its ``revision`` bumped), training on its old demos and evaluating
     a checkpoint trained on them are one-line errors that say what to redo."""
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.training.loop import train
     from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing
 
     assert tiny_demos[1]["task_revision"] == WhiteboardErasing.revision == 1
@@ -186,8 +186,8 @@ def test_action_fit_scores_a_perfect_and_a_motionless_policy(tmp_path, monkeypat
     r = 1 and no error on every moving dimension; one that holds still misses by the expert's motion."""
     import torch
 
-    import vitacbullet.algorithms.checkpoint as ckpt
-    from vitacbullet.analysis.action_fit import action_fit
+    import vitacbullet.training.checkpoint as ckpt
+    from vitacbullet.diagnostics.action_fit import action_fit
     from vitacbullet.data.dataset import load_dataset
     from vitacbullet.data.synthetic import write_synthetic_dataset
     from vitacbullet.schema import action_reference_index

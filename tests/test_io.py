@@ -46,9 +46,9 @@ def test_an_output_folder_is_written_by_one_process_at_a_time(tmp_path, tiny_dem
     """A second training, evaluation or benchmark into a folder another process is writing to is
     refused with an error that says so; once that process is killed, the folder is free again (the
     kernel drops the lock), and a resume goes on."""
-    from vitacbullet.algorithms.benchmark import Benchmark
-    from vitacbullet.algorithms.evaluation import evaluate
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.benchmark.cells import Benchmark
+    from vitacbullet.evaluation.rollout import evaluate
+    from vitacbullet.training.loop import train
     from vitacbullet.errors import VitacError
 
     run, ev, bench = tmp_path / "run", tmp_path / "ev", tmp_path / "bench"
@@ -73,7 +73,7 @@ def test_an_output_folder_is_written_by_one_process_at_a_time(tmp_path, tiny_dem
 
 
 def test_a_refused_or_failed_job_leaves_no_empty_folder(tmp_path):
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.training.loop import train
     from vitacbullet.errors import VitacError
 
     with pytest.raises(VitacError):

@@ -1,7 +1,7 @@
 """MoT layer (paper eqs. 4-7) against a dense encoder layer, and modality routing by slicing."""
 import torch
 
-from vitacbullet.algorithms.mot import DenseLayer, FusionEncoder, MoTLayer
+from vitacbullet.algorithms.vitacmotor.mot import DenseLayer, FusionEncoder, MoTLayer
 
 D, HEADS, FFN = 16, 4, 32
 SEGMENTS = [(0, 3), (3, 7), (7, 10)]

@@ -1,7 +1,7 @@
 """Normalization statistics: standardize real dims, never amplify near-constant ones."""
 import torch
 
-from vitacbullet.algorithms.normalize import MIN_SCALE, Normalizer
+from vitacbullet.algorithms.common.normalize import MIN_SCALE, Normalizer
 
 
 def _proprio_like(n=500):

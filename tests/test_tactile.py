@@ -6,9 +6,10 @@ import pytest
 from pybullet_utils import bullet_client
 
 from vitacbullet.errors import VitacError
-from vitacbullet.tactile import GelSensor, ProbeRig
+from vitacbullet.sim.probe import ProbeRig
+from vitacbullet.tactile import GelSensor
 from vitacbullet.tactile.depth import DepthCamera, pose_matrix
-from vitacbullet.tactile.probe import CONTACT_STATES
+from vitacbullet.sim.probe import CONTACT_STATES
 
 HW = (60, 80)            # small images keep the suite fast; pad 20 x 15 mm -> 0.25 mm pixels
 PAD = (0.020, 0.015)

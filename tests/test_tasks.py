@@ -262,7 +262,7 @@ def test_tube_is_pale_and_cylinder_variation_opaque():
 
 
 def test_expert_tolerance_probe_restores_constants():
-    from vitacbullet.analysis.expert_tolerance import expert_tolerance
+    from vitacbullet.diagnostics.expert_tolerance import expert_tolerance
     from vitacbullet.errors import VitacError
     import vitacbullet.tasks.whiteboard_erasing as wb
 
@@ -315,7 +315,7 @@ def test_bulb_and_socket_yaws_stay_in_range_and_the_key_stripes_are_visual_only(
 def test_wrist_trace_turns_in_the_sense_of_the_turn_needed():
     """The wrist trace reads the last joint; its turn in world yaw must be the bulb's, so that a policy
     turning as needed scores +1 (until session 17 the joint's own sign was compared: the expert scored -1)."""
-    from vitacbullet.analysis.bulb_yaw import WRIST_JOINT, tool_yaw_turn_deg
+    from studies.bulb_yaw import WRIST_JOINT, tool_yaw_turn_deg
 
     env = VitacEnv("lightbulb_insertion", expert=True, **SMALL)
     start = {}
@@ -339,7 +339,7 @@ def test_bulb_yaw_analysis_tells_a_turning_policy_from_a_blind_one(tmp_path):
     every bulb by the same angle shows no correlation, whatever its initial errors."""
     import json
 
-    from vitacbullet.analysis.bulb_yaw import bulb_yaw, circular_correlation, initial_yaw_errors, main
+    from studies.bulb_yaw import bulb_yaw, circular_correlation, initial_yaw_errors, main
     from vitacbullet.tasks.lightbulb_insertion import LightbulbInsertion
 
     seeds = [11, 12, 13, 14]
@@ -405,7 +405,7 @@ def test_dart_off_fit_demos_label_the_right_turn_while_executing_the_miss():
     """off_fit_dart=1: the plug still meets the socket off the fit, but the labelled wrist target is the
     expert's right turn; the executed wrist differs from it by the miss (the label is what the dataset
     keeps), until the expert backs off and the miss unwinds; the bulb is lit."""
-    from vitacbullet.analysis.bulb_yaw import WRIST_JOINT
+    from studies.bulb_yaw import WRIST_JOINT
     from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG
 
     env = VitacEnv("lightbulb_insertion", expert=True, expert_options={"off_fit_share": 1.0, "off_fit_dart": 1}, **SMALL)
@@ -430,7 +430,7 @@ def test_socket_contacts_counts_arrivals_and_back_offs(tiny_demos):
     """Episode 0 meets the socket 1 degree off and goes straight in; episode 1 lands 10 degrees off and
     is pushed back twice (force above F_BACKOFF, plug not in) before it goes in. A whiteboard dataset is
     refused by name."""
-    from vitacbullet.analysis.bulb_yaw import demo_contacts, socket_contacts
+    from studies.bulb_yaw import demo_contacts, socket_contacts
     from vitacbullet.errors import VitacError
 
     episode = [0] * 6 + [1] * 8
@@ -456,9 +456,9 @@ def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_check
     tiny demos relabelled as lightbulb data (the observation layout is the same), enough to drive it."""
     import shutil
 
-    from vitacbullet.algorithms.evaluation import evaluate
-    from vitacbullet.algorithms.training import train
-    from vitacbullet.analysis.bulb_yaw import wrist_trace
+    from vitacbullet.evaluation.rollout import evaluate
+    from vitacbullet.training.loop import train
+    from studies.bulb_yaw import wrist_trace
     from vitacbullet.errors import VitacError
     from vitacbullet.io import read_json, write_json_atomic
     from vitacbullet.tasks.lightbulb_insertion import LightbulbInsertion
@@ -537,7 +537,7 @@ def test_spring_mount_pulls_back_and_stops():
 
 def test_pencil_trace_names_the_furthest_stage():
     """The pencil trace's stage of an episode is the furthest one its per-step record reached."""
-    from vitacbullet.analysis.pencil_trace import furthest_stage
+    from studies.pencil_trace import furthest_stage
 
     T = 6
     hole = np.tile([0.45, 0.0, 0.045, 0.0], (T, 1))
@@ -565,7 +565,7 @@ def test_pencil_trace_names_the_furthest_stage():
 def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
     """The aim is the held tip's lowest point near the hole; its slope on the holes is 1 for a policy that
     goes where the hole is and 0 for one that goes to one place whatever the scene."""
-    from vitacbullet.analysis.pencil_trace import aim, aim_follows_hole
+    from studies.pencil_trace import aim, aim_follows_hole
 
     hole = np.tile([0.45, 0.01, 0.045, 0.0], (3, 1))
     tip = np.array([[0.30, -0.18, 0.10], [0.452, 0.012, 0.05], [0.46, 0.0, 0.08]])
@@ -578,7 +578,7 @@ def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
     blind = aim_follows_hole(holes, [np.array([0.45, 0.0]) + 0.0001 * (i % 2) for i in range(6)])
     assert abs(blind["x"]["slope"]) < 0.05 and blind["x"]["hole_sd_mm"] > 5
     assert aim_follows_hole(holes[:2], holes[:2])["x"]["slope"] is None  # too few episodes
-    from vitacbullet.analysis.pencil_trace import aim_follows_start
+    from studies.pencil_trace import aim_follows_start
 
     starts = [h + np.array([0.003, -0.002]) for h in holes]  # each start 3 / 2 mm off its hole
     down = aim_follows_start(starts, [st.copy() for st in starts], holes)  # straight down from the start
@@ -586,7 +586,7 @@ def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
     assert down["x"]["straight_down_error_mm"] == 3.0 and down["y"]["straight_down_error_mm"] == 2.0
     fixed = aim_follows_start(starts, [np.array([0.45, 0.0])] * 6, holes)  # one place whatever the start
     assert fixed["y"]["slope"] == 0.0 and fixed["y"]["moved_sideways_mm"] > 3
-    from vitacbullet.analysis.pencil_trace import main
+    from studies.pencil_trace import main
     from vitacbullet.data.synthetic import write_synthetic_dataset
 
     other = write_synthetic_dataset(tmp_path / "other", episodes=2, steps=4)  # not pencil demos: one-line error
@@ -596,7 +596,7 @@ def test_pencil_trace_aim_follows_the_hole_or_not(tmp_path):
 def test_pencil_trace_counts_commands_that_let_go():
     """A release command is a held, unsharpened pencil whose gripper target is wider than the fingers'
     opening on it; a command inside the pencil's width, one while not held, or one after sharpening is not."""
-    from vitacbullet.analysis.pencil_trace import grip_summary, release_commands
+    from studies.pencil_trace import grip_summary, release_commands
 
     contact = np.array([True, True, True, False, True])
     commanded = np.array([0.0, 0.004, 0.001, 0.01, 0.004])

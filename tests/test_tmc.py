@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vitacbullet.analysis.synthetic import MarkerPattern, gaussian_shear, imprint_height, radial_dilation
+from vitacbullet.tactile.synthetic import MarkerPattern, gaussian_shear, imprint_height, radial_dilation
 from vitacbullet.errors import VitacError
 from vitacbullet.tmc import (DEFAULT_DIS, PAPER_DIS, DISParams, FlowEstimator, Preprocess, TMC, TMCTracker, effective_scales,
                              episode_starts_from_done, tmc_episode)
@@ -222,7 +222,7 @@ def test_tmc_analysis_quick_writes_figures_and_finite_metrics(tmp_path):
     import json
     import math
 
-    pytest.importorskip("vitacbullet.tactile.probe")
+    pytest.importorskip("vitacbullet.sim.probe")
     from vitacbullet.cli import main
 
     assert main(["tmc-analysis", "--out", str(tmp_path), "--quick", "--sensor", "dense"]) == 0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vitacbullet.errors import VitacError
-from vitacbullet.video import main, stack_frames, write_mp4
+from vitacbullet.evaluation.video import main, stack_frames, write_mp4
 
 
 def test_stack_frames_picks_the_requested_steps(tmp_path):

@@ -99,7 +99,7 @@ def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
 def test_contact_summary_counts_touching_and_overshoot(tmp_path):
     import json
 
-    from vitacbullet.analysis.contact_summary import contact_summary, main
+    from studies.contact_summary import contact_summary, main
 
     eps = [{"episode": k, "final": {"max_board_force": f, "erased_fraction": e}}
            for k, (f, e) in enumerate([(0.0, 0.0), (0.59, 0.0), (3.0, 0.5), (7.5, 1.0)])]

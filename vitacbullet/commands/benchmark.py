@@ -31,7 +31,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.algorithms.benchmark import Benchmark
+    from vitacbullet.benchmark.cells import Benchmark
     from vitacbullet.commands.demos import parse_expert_options
 
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,

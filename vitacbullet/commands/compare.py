@@ -16,7 +16,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.algorithms.stats import compare_evals
+    from vitacbullet.evaluation.stats import compare_evals
 
     r = compare_evals(args.a, args.b, args.key, n_resamples=args.resamples)
     lo, hi = r["ci95"]

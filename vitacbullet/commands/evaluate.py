@@ -30,7 +30,7 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.algorithms.evaluation import evaluate
+    from vitacbullet.evaluation.rollout import evaluate
 
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,

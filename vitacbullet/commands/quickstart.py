@@ -26,7 +26,7 @@ def add_arguments(p):
 def run(args) -> int:
     import time
 
-    from vitacbullet.algorithms.benchmark import Benchmark
+    from vitacbullet.benchmark.cells import Benchmark
 
     t = time.time()
     b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],

@@ -40,7 +40,7 @@ def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
 def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
     """The last ProbeRig frame of press -> hold -> slide for each sensor preset, keyed by preset."""
     from vitacbullet.schema import SENSOR_PRESETS
-    from vitacbullet.tactile import ProbeRig
+    from vitacbullet.sim.probe import ProbeRig
 
     script = [("press", force, 0.5), ("hold", 0.1)]
     if slide:
@@ -57,7 +57,7 @@ def run(args) -> int:
 
     from vitacbullet.errors import VitacError
     from vitacbullet.io import write_png_atomic
-    from vitacbullet.tactile.probe import SHAPES
+    from vitacbullet.sim.probe import SHAPES
 
     if args.shape not in SHAPES:
         raise VitacError(f"unknown indenter shape {args.shape!r}; choose one of: {', '.join(SHAPES)}")

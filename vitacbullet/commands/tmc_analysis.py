@@ -1,4 +1,4 @@
-"""``vitacbullet tmc-analysis --out DIR``: the paper's Fig. 2 in simulation (see vitacbullet.analysis.fig2)."""
+"""``vitacbullet tmc-analysis --out DIR``: the paper's Fig. 2 in simulation (see vitacbullet.diagnostics.fig2)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -18,7 +18,7 @@ def run(args) -> int:
 
     from tqdm import tqdm
 
-    from vitacbullet.analysis import fig2
+    from vitacbullet.diagnostics import fig2
     from vitacbullet.errors import VitacError
     from vitacbullet.io import write_json_atomic
     from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS

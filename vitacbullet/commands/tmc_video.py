@@ -94,8 +94,8 @@ def run(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from vitacbullet.analysis.viz import panels, robust_scale
-    from vitacbullet.video import write_mp4
+    from vitacbullet.viz import panels, robust_scale
+    from vitacbullet.evaluation.video import write_mp4
     from vitacbullet.errors import VitacError
     from vitacbullet.io import write_json_atomic
     from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC

@@ -41,7 +41,7 @@ def parse_sets(items) -> dict:
 
 
 def run(args) -> int:
-    from vitacbullet.algorithms.training import train
+    from vitacbullet.training.loop import train
     from vitacbullet.errors import check_choice
     from vitacbullet.schema import FUSIONS, POLICIES, TACTILE_REPRS
 

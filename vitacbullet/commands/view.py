@@ -22,11 +22,11 @@ def run(args) -> int:
 
     from vitacbullet.envs import make_env
     from vitacbullet.envs.expert import ExpertPolicy
-    from vitacbullet.episode_frames import compose_frame
+    from vitacbullet.evaluation.frames import compose_frame
     from vitacbullet.errors import VitacError
     from vitacbullet.io import write_png_atomic
     from vitacbullet.tasks import failure_names
-    from vitacbullet.video import write_mp4
+    from vitacbullet.evaluation.video import write_mp4
 
     if args.out.suffix.lower() != ".mp4":
         raise VitacError(f"--out {args.out} must end in .mp4")

@@ -1,0 +1,362 @@
+"""The paper's tables from our own runs: demos -> training of every method -> evaluation, cell by cell.
+
+A *cell* is one unit of work with its own output folder: ``demos/<task>``, ``runs/<task>/<method>``,
+``evals/<task>/<method>/<lighting>-<variation>``. A finished cell leaves ``cell.json`` (with its wall
+time); ``--resume`` skips finished cells and resumes unfinished ones through their own ``--resume``
+(demos, training and evaluation each keep their finished work), so a killed benchmark loses at most
+the work in flight. Tables are rebuilt from the cell files at the end of every run.
+
+``jobs`` > 1 runs that many training and evaluation cells at once, each in its own process on
+``cores // jobs`` torch threads with ``workers // jobs`` env processes (demos are recorded first, in
+this process, with all ``workers``). Why: on a 2-core machine neither gains from its own parallelism
+(a 2-thread training step is ~1.2x faster than a 1-thread one; a 2-worker ``ParallelEnv`` evaluation is
+no faster than one env in-process, as torchrl's parent spin-waits on its workers and takes a core), so
+two cells side by side do about twice the work (README, session 14).
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
+from vitacbullet.tasks import check_task_revision, task_class
+
+TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
+ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
+NOMINAL = ("none", "none")  # (lighting, variation) of Table 1's cells
+
+# method name -> (policy, options). Names are what tables and --methods use.
+METHODS = {
+    "act": ("act", {}),
+    "dp": ("dp", {}),
+    "act_t": ("act_t", {}),
+    "policy_consensus": ("policy_consensus", {}),
+    "tactile_act": ("tactile_act", {}),
+    "vitacmotor": ("vitacmotor", {}),  # TMC + MoT
+    "vitacmotor_base": ("vitacmotor", {"tactile_repr": "raw", "fusion": "concat"}),
+    "vitacmotor_tmc": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "concat"}),
+    "vitacmotor_mot": ("vitacmotor", {"tactile_repr": "raw", "fusion": "mot"}),
+    "vitacmotor_cross_attn": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "cross_attn"}),
+    "act_raw": ("act", {"tactile_repr": "raw"}),
+    "act_cumulative": ("act", {"tactile_repr": "cumulative"}),
+    "act_tmc": ("act", {"tactile_repr": "tmc"}),
+    "dp_raw": ("dp", {"tactile_repr": "raw"}),
+    "dp_cumulative": ("dp", {"tactile_repr": "cumulative"}),
+    "dp_tmc": ("dp", {"tactile_repr": "tmc"}),
+}
+TABLES = {
+    "table1": {"tasks": TASK_ORDER, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
+                                             "Policy Consensus": "policy_consensus", "TactileACT": "tactile_act",
+                                             "ViTacMotor": "vitacmotor"}},
+    "table2": {"tasks": ABLATION_TASKS, "rows": {"Base": "vitacmotor_base", "+TMC": "vitacmotor_tmc",
+                                                 "+MoT": "vitacmotor_mot", "+TMC +MoT (ViTacMotor)": "vitacmotor"}},
+    "table3": {"tasks": ("whiteboard_erasing",), "rows": {
+        "ACT + raw": "act_raw", "ACT + cumulative": "act_cumulative", "ACT + TMC": "act_tmc",
+        "DP + raw": "dp_raw", "DP + cumulative": "dp_cumulative", "DP + TMC": "dp_tmc"}},
+    "table4": {"tasks": ABLATION_TASKS, "rows": {"concat": "vitacmotor_tmc", "cross-attention": "vitacmotor_cross_attn",
+                                                 "MoT": "vitacmotor"}},
+    "robustness": {"tasks": ABLATION_TASKS, "rows": {"ViTacMotor": "vitacmotor", "TactileACT": "tactile_act"},
+                   # the nominal row first (the same cell as Table 1's), so each condition reads against it
+                   "conditions": (NOMINAL, ("uniform", "none"), ("nonuniform", "none"),
+                                  ("temporal", "none"), ("none", "object"))},
+}
+
+# demo recording per preset: camera resolution follows the policies' input size; tactile stays native
+DEMO_SETTINGS = {
+    "tiny": dict(episodes=2, env_kwargs=dict(camera_hw=(24, 24), tactile_hw=(18, 24))),
+    "cpu": dict(episodes=None, env_kwargs=dict(camera_hw=(64, 64))),
+    "paper": dict(episodes=None, env_kwargs=dict()),
+}
+
+
+def plan(tasks=None, methods=None, tables=None) -> dict:
+    """{table: [(task, method, lighting, variation), ...]} restricted to the chosen tasks/methods/tables."""
+    for t in tasks or ():
+        check_choice("task", t, TASK_ORDER)
+    for m in methods or ():
+        check_choice("method", m, METHODS)
+    for t in tables or ():
+        check_choice("table", t, TABLES)
+    out = {}
+    for name, spec in TABLES.items():
+        if tables and name not in tables:
+            continue
+        conds = spec.get("conditions", (NOMINAL,))
+        cells = [(task, m, *c) for task in spec["tasks"] if not tasks or task in tasks
+                 for m in spec["rows"].values() if not methods or m in methods for c in conds]
+        if cells:
+            out[name] = cells
+    return out
+
+
+class Benchmark:
+    def __init__(self, out, preset: str = "cpu", episodes: int = 15, tasks=None, methods=None, tables=None,
+                 resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
+                 progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
+                 jobs: int = 1, expert_options: dict | None = None):
+        check_choice("preset", preset, DEMO_SETTINGS)
+        if int(jobs) < 1 or int(workers) < 1:
+            raise VitacError("--jobs and --workers must be at least 1")
+        # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
+        # and before session 14 a training ran on whatever the cell before it had left (evaluation sets
+        # 1; torchrl's ParallelEnv adds its worker count back when it closes, up to the start value)
+        self.jobs, self.threads = int(jobs), max(1, usable_cores() // int(jobs))
+        self.position = None  # this process's progress-bar line (a parallel job sets its own)
+        self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps
+        self.workers, self.seed, self.progress, self.max_steps = workers, seed, progress, max_steps
+        self.demo_episodes = demo_episodes
+        self.cells = plan(tasks, methods, tables)
+        if not self.cells:
+            raise VitacError("nothing to run: the chosen --tasks/--methods/--tables share no table cell")
+        self.expert_options = self._check_expert_options(dict(expert_options or {}))
+        settings = {"preset": preset, "episodes": self.episodes, "steps": steps, "seed": seed,
+                    "demo_episodes": demo_episodes, "max_steps": max_steps}
+        if self.expert_options:  # only when set, so that benchmarks from before the option still resume
+            settings["expert_options"] = self.expert_options
+        if (self.out / "settings.json").exists():
+            if not resume:
+                raise VitacError(f"{self.out} holds a benchmark already; pass --resume to continue it "
+                                 "or choose a new --out")
+            old = read_json(self.out / "settings.json", "benchmark settings")
+            if old != settings:
+                raise VitacError(f"--resume: {self.out} was run with {old}, not {settings}; use the same "
+                                 "--preset/--episodes/--steps/--seed or a new --out")
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(self.out / "settings.json", settings)
+
+    def _check_expert_options(self, options: dict) -> dict:
+        """``--expert-option NAME=VALUE`` applies to each planned task whose expert has NAME; one that no
+        planned task's expert has is an error (a typo must not silently record the usual demos)."""
+        from vitacbullet.envs.base import check_expert_options
+
+        tasks = sorted({c[0] for cs in self.cells.values() for c in cs})
+        checked = {}
+        for name in options:
+            owners = [t for t in tasks if name in task_class(t).expert_options]
+            if not owners:
+                raise VitacError(f"--expert-option {name}: no chosen task's expert has it ({', '.join(tasks)})")
+            for t in owners:
+                checked.update(check_expert_options(t, {name: options[name]}))
+        return checked
+
+    def demo_env_kwargs(self, task: str) -> dict:
+        kw = dict(DEMO_SETTINGS[self.preset]["env_kwargs"])
+        mine = {k: v for k, v in self.expert_options.items() if k in task_class(task).expert_options}
+        if mine:
+            kw["expert_options"] = mine
+        return kw
+
+    # ---------------------------------------------------------------- cells
+    def _cell(self, path: Path, fn, task: str):
+        marker = path / "cell.json"
+        if marker.exists():
+            return _finished_cell(marker, task)
+        t = time.time()
+        result = fn(path)
+        rec = {"seconds": round(time.time() - t, 1), "result": result, "task_revision": task_class(task).revision}
+        write_json_atomic(marker, rec)
+        return rec
+
+    def demos(self, task: str, flows: bool = False) -> Path:
+        """The task's demos; ``flows``: the copy that also stores both DIS flows (the cumulative
+        representation reads them). It is its own folder, so a finished flow-less dataset is never
+        reused where flows are needed; the same seed records the same episodes in both."""
+        from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
+
+        s = DEMO_SETTINGS[self.preset]
+        n = self.demo_episodes or s["episodes"] or DEFAULT_EPISODES[task]
+        path = self.out / "demos" / (f"{task}-flows" if flows else task)
+
+        def run(p):
+            meta = DemoRecorder(task, n, p, seed=self.seed, workers=self.workers, resume=True, flows=flows,
+                                env_kwargs=self.demo_env_kwargs(task), progress=self.progress).run()
+            return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
+
+        self._cell(path, run, task)
+        return path
+
+    def demos_for(self, task: str, method: str) -> Path:
+        """The demos ``method`` trains on: the flows copy for the cumulative representation."""
+        return self.demos(task, flows=METHODS[method][1].get("tactile_repr") == "cumulative")
+
+    def train_dir(self, task: str, method: str) -> Path:
+        return self.out / "runs" / task / method
+
+    def eval_dir(self, task: str, method: str, lighting: str, variation: str) -> Path:
+        return self.out / "evals" / task / method / f"{lighting}-{variation}"
+
+    def train(self, task: str, method: str) -> Path:
+        from vitacbullet.training.checkpoint import has_checkpoint
+        from vitacbullet.training.loop import train
+
+        policy, options = METHODS[method]
+        data = self.demos_for(task, method)
+        path = self.train_dir(task, method)
+
+        def run(p):
+            import torch
+
+            torch.set_num_threads(self.threads)
+            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
+                      options=dict(options), seed=self.seed, progress=self.progress, position=self.position)
+            return {**{k: s[k] for k in ("steps_done", "val") if k in s}, "threads": self.threads}
+
+        self._cell(path, run, task)
+        return path
+
+    def evaluate(self, task, method, lighting, variation) -> dict:
+        from vitacbullet.evaluation.rollout import evaluate
+
+        ckpt = self.train(task, method)
+        path = self.eval_dir(task, method, lighting, variation)
+
+        def run(p):
+            r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
+                         workers=max(1, self.workers // self.jobs), seed=self.seed, resume=True,
+                         progress=self.progress, max_steps=self.max_steps, position=self.position)
+            return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
+
+        return self._cell(path, run, task)
+
+    # ---------------------------------------------------------------- the whole run
+    def run(self, report_only: bool = False) -> dict:
+        """Run every cell not finished yet, then write the tables; ``report_only``: tables from the
+        finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
+        t0 = time.time()
+        cells = list(dict.fromkeys(c for cs in self.cells.values() for c in cs))  # unique, in plan order
+        if not report_only:  # one benchmark per --out at a time (a report-only run only reads the cells)
+            with exclusive_dir(self.out, "a benchmark"):
+                if self.jobs > 1:
+                    self._run_parallel(cells)
+                else:
+                    for cell in cells:
+                        self.evaluate(*cell)
+        report = self.report()
+        report["wall_seconds_this_run"] = round(time.time() - t0, 1)
+        write_json_atomic(self.out / "benchmark.json", report)
+        from vitacbullet.benchmark.report import write_report
+
+        write_report(self.out, report)
+        return report
+
+    def _run_parallel(self, cells: list) -> None:
+        """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process; an
+        evaluation starts once its training cell is finished. A job's error stops the run (the
+        running jobs finish their cells first)."""
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        for task, method, *_ in cells:  # all demos first, here, with every worker
+            self.demos_for(task, method)
+        pending = [c for c in cells if not (self.eval_dir(*c) / "cell.json").exists()]
+        running = {}  # future -> (kind, key, progress-bar line)
+        with cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"),
+                                    initializer=_die_with_parent) as pool:
+            try:
+                while pending or running:
+                    busy = {(kind, key) for kind, key, _ in running.values()}
+                    for cell in list(pending):
+                        if len(running) >= self.jobs:
+                            break
+                        if ("train", cell[:2]) in busy:
+                            continue  # that training is running: its evaluations wait for it
+                        trained = (self.train_dir(*cell[:2]) / "cell.json").exists()
+                        job = ("eval", cell) if trained else ("train", cell[:2])
+                        if job[0] == "eval":
+                            pending.remove(cell)
+                        line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
+                        running[pool.submit(_job, self, *job, line)] = (*job, line)
+                        busy.add(job)
+                    finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+                    for f in finished:
+                        running.pop(f)
+                        f.result()  # a job's VitacError (or crash) reaches the user from here
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+
+    def report(self) -> dict:
+        rep = {"preset": self.preset, "episodes_per_cell": self.episodes}
+        # only the benchmark's own cell folders: results/ also keeps old revisions' cells in other folders
+        cell_seconds = sum(read_json(f, "benchmark cell")["seconds"]
+                           for pattern in ("demos/*/cell.json", "runs/*/*/cell.json", "evals/*/*/*/cell.json")
+                           for f in self.out.glob(pattern))
+        for name, cells in self.cells.items():
+            rows = []
+            labels = {m: lab for lab, m in TABLES[name]["rows"].items()}
+            for task, method, lighting, variation in cells:
+                marker = self.eval_dir(task, method, lighting, variation) / "cell.json"
+                if not marker.exists():  # only with report_only: a cell not run (yet)
+                    rep.setdefault("missing", []).append([name, task, method, lighting, variation])
+                    continue
+                rec = _finished_cell(marker, task)["result"]
+                row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
+                       "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
+                       "failures": rec["failures"]}
+                if name == "robustness":
+                    row.update(lighting=lighting, variation=variation)
+                rows.append(row)
+            rep[name] = rows
+        demos = {}
+        for d in sorted((self.out / "demos").glob("*/cell.json")):
+            demos[d.parent.name] = read_json(d, "benchmark cell")
+        rep["demos"] = demos
+        rep["cell_seconds_total"] = round(cell_seconds, 1)
+        return rep
+
+
+def _finished_cell(marker: Path, task: str) -> dict:
+    """A finished cell's record, refused if it was made with another revision of the task's scene: a
+    resumed benchmark must not put an old scene's result in a table beside new ones (nor train on its
+    demos). The revision is in ``cell.json`` since session 18; older cells are read from what they made
+    (demo or evaluation metadata, a checkpoint's config; no revision there = revision 1)."""
+    rec = read_json(marker, "benchmark cell")
+    rev = rec.get("task_revision") if isinstance(rec, dict) else None
+    if rev is None:
+        rev = _made_revision(marker.parent)
+    if rev is not None:
+        check_task_revision(task, rev, f"benchmark cell {marker.parent}",
+                            "use a new --out for the new revision (or move that cell away to run it again)")
+    return rec
+
+
+def _made_revision(path: Path):
+    """The task revision in what a pre-session-18 cell made, or None if nothing it made is there."""
+    for name in ("meta.json", "results.json"):
+        if (path / name).exists():
+            return read_json(path / name, "benchmark cell output").get("task_revision", 1)
+    from vitacbullet.training.checkpoint import has_checkpoint, read_config, resolve_checkpoint
+
+    if has_checkpoint(path):
+        return read_config(resolve_checkpoint(path)).get("data", {}).get("task_revision", 1)
+    return None
+
+
+# ---------------------------------------------------------------- parallel jobs
+def usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _die_with_parent() -> None:
+    """A job process ends when the benchmark's process does (killed or not), so that a ``--resume``
+    never races an orphan still writing into the same cell (Linux; elsewhere a no-op)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _job(bench: "Benchmark", kind: str, key: tuple, line: int) -> None:
+    bench.position = line
+    if kind == "train":
+        bench.train(*key)
+    else:
+        bench.evaluate(*key)

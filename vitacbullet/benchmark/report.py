@@ -1,0 +1,138 @@
+"""benchmark.json -> benchmark.md (the paper's tables) and bar-chart PNGs."""
+from __future__ import annotations
+
+from pathlib import Path
+
+STAGE_LABELS = {"grasp_tube": "Grasp Tube", "insert_1st_hole": "Insert 1st Hole", "insert_2nd_hole": "Insert 2nd Hole",
+                "whole_task": "Whole Task", "align_with_socket": "Align with Socket",
+                "insert_light_on": "Insert & Light on", "grasp_eraser": "Grasp Eraser", "first_erase": "First Erase",
+                "second_erase": "Second Erase", "insert_sharpening": "Insert & Sharpening",
+                "put_into_holder": "Put into Holder"}
+TITLES = {"table1": "Table 1: per-stage success of all methods",
+          "table2": "Table 2: ablation of TMC and MoT (ViTacMotor)",
+          "table3": "Table 3: tactile representations embedded in ACT and DP (whiteboard erasing)",
+          "table4": "Table 4: fusion strategies (ViTacMotor with TMC)",
+          "robustness": "Robustness: lighting and object variations (per-stage success)"}
+
+
+def _pct(v) -> str:
+    return f"{100 * v['success']:.1f} ({100 * v['ci95'][0]:.0f}–{100 * v['ci95'][1]:.0f})"
+
+
+def markdown(report: dict) -> str:
+    lines = [f"Preset `{report['preset']}`, {report['episodes_per_cell']} evaluation episodes per cell. "
+             "Success rates in %, Wilson 95 % intervals in parentheses.", ""]
+    for name in ("table1", "table2", "table3", "table4", "robustness"):
+        rows = report.get(name)
+        if not rows:
+            continue
+        lines += [f"### {TITLES[name]}", ""]
+        # robustness: one row per method and condition, every stage (whole task alone is often 0)
+        cond = name == "robustness"
+        for task in dict.fromkeys(r["task"] for r in rows):
+            trs = [r for r in rows if r["task"] == task]
+            stages = list(trs[0]["stages"])
+            lines += [f"**{task}** ({trs[0]['episodes']} episodes)", "",
+                      "| method | " + ("condition | " if cond else "")
+                      + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
+                      "|---|" + ("---|" if cond else "") + "---|" * len(stages)]
+            for r in trs:
+                lines.append(f"| {r['label']} | " + (f"{_condition(r)} | " if cond else "")
+                             + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
+            lines.append("")
+    if report.get("missing"):
+        missing = (f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"])
+        lines += ["Cells not run (yet): " + ", ".join(missing), ""]
+    return "\n".join(lines) + "\n"
+
+
+def _condition(row) -> str:
+    from vitacbullet.benchmark.cells import NOMINAL
+
+    if (row["lighting"], row["variation"]) == NOMINAL:
+        return "nominal"
+    return f"lighting {row['lighting']}" if row["variation"] == "none" else f"variation {row['variation']}"
+
+
+def bar_charts(report: dict, out: Path) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name in ("table1", "table2", "table3", "table4", "robustness"):
+        rows = report.get(name)
+        if not rows:
+            continue
+        tasks = list(dict.fromkeys(r["task"] for r in rows))
+        fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+
+        def label(r):
+            return r["label"] if name != "robustness" else f"{r['label']}, {_condition(r)}"
+        # one colour per row label in every panel, also where a task lacks some rows
+        colours = {lab: f"C{k % 10}" for k, lab in enumerate(dict.fromkeys(label(r) for r in rows))}
+        for ax, task in zip(axes[0], tasks):
+            trs = [r for r in rows if r["task"] == task]
+            labels = [label(r) for r in trs]
+            # grouped bars: one group per stage, one bar per method (robustness: per method and condition)
+            stages = list(trs[0]["stages"])
+            width = 0.8 / len(trs)
+            for j, (r, lab) in enumerate(zip(trs, labels)):
+                ys = [100 * r["stages"][s]["success"] for s in stages]
+                err = [[100 * (r["stages"][s]["success"] - r["stages"][s]["ci95"][0]) for s in stages],
+                       [100 * (r["stages"][s]["ci95"][1] - r["stages"][s]["success"]) for s in stages]]
+                xs = [i + (j - (len(trs) - 1) / 2) * width for i in range(len(stages))]
+                ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab, color=colours[lab])
+            ax.set_xticks(range(len(stages)), [STAGE_LABELS.get(s, s) for s in stages], fontsize=7)
+            ax.set_ylim(0, 105)
+            ax.set_ylabel("success (%), Wilson 95 % CI")
+            ax.set_title(f"{task} ({trs[0]['episodes']} ep.)", fontsize=9)
+            ax.legend(fontsize=6)
+        fig.suptitle(TITLES[name], fontsize=10)
+        fig.tight_layout()
+        p = out / f"{name}.png"
+        fig.savefig(p, dpi=110, bbox_inches="tight")  # a one-task table's title is wider than its axes
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def write_report(out, report: dict) -> None:
+    out = Path(out)
+    md = markdown(report)
+    if "wall_seconds_this_run" in report:
+        md += f"\nCell wall time (sum over cells): {report['cell_seconds_total'] / 3600:.2f} h.\n"
+    (out / "benchmark.md").write_text(md)
+    bar_charts(report, out)
+
+
+def report_from_evals(eval_dirs, table: str = "table1") -> dict:
+    """A report (the benchmark.json layout) from separate ``vitacbullet eval`` output folders."""
+    from vitacbullet.benchmark.cells import METHODS, TABLES
+    from vitacbullet.evaluation.rollout import read_results
+
+    labels = {m: lab for lab, m in TABLES[table]["rows"].items()}
+    rows, episodes = [], set()
+    for d in eval_dirs:
+        r = read_results(d)
+        method = next((m for m, (p, o) in METHODS.items() if p == r["policy"] and o == {
+            k: v for k, v in r.get("options", {}).items() if k in ("fusion", "tactile_repr")}), r["policy"])
+        episodes.add(r["episodes"])
+        rows.append({"task": r["task"], "method": method, "label": labels.get(method, method),
+                     "episodes": r["episodes"], "failures": r["failures"],
+                     "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in r["stages"].items()}})
+    return {"preset": "see each run's config.json", "episodes_per_cell": "/".join(map(str, sorted(episodes))),
+            table: rows}
+
+
+if __name__ == "__main__":  # python -m vitacbullet.benchmark.report OUT EVAL_DIR [EVAL_DIR ...]
+    import json
+    import sys
+
+    out = Path(sys.argv[1])
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report_from_evals(sys.argv[2:])
+    (out / "benchmark.json").write_text(json.dumps(rep, indent=2) + "\n")
+    write_report(out, rep)
+    print((out / "benchmark.md").read_text())

@@ -1,0 +1,268 @@
+"""Closed-loop evaluation of a checkpoint: the same fixed episode seeds for every method.
+
+Episodes run in a torchrl ``ParallelEnv`` (``workers`` processes) with the TMC transform inside each
+worker; the policy acts on the whole batch and its executor is reset per env row when that row's
+episode ends. Episode k of an evaluation seeded S always starts from ``episode_seed(EVAL_BASE + S, k)``,
+whichever method, worker count or resume, so methods are compared on identical initial states.
+Every finished episode is written at once (``OUT/episodes/0007.json``): ``--resume`` keeps them.
+"""
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.io import holds_dir, read_json, write_json_atomic
+from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
+
+EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
+
+
+def read_results(path) -> dict:
+    """An evaluation's ``results.json`` (``path``: the eval folder or the file), checked to be one."""
+    f = Path(path)
+    f = f / "results.json" if f.is_dir() else f
+    r = read_json(f, "evaluation results")
+    if not isinstance(r, dict) or not all(k in r for k in ("task", "seeds", "per_episode")):
+        raise VitacError(f"{f} is not an evaluation results.json (no task/seeds/per_episode); "
+                         "pass the results.json that vitacbullet eval writes")
+    return r
+
+
+def env_kwargs_for(config: dict) -> dict:
+    """The env layout a checkpoint was trained on (its dataset's resolutions)."""
+    kw = {}
+    shapes = config.get("obs_shapes", {})
+    if "pixels/third" in shapes:
+        kw["camera_hw"] = tuple(shapes["pixels/third"][:2])
+    # tactile (h, w, 3), TMC (h, w), flows (h, w, 2): whichever the policy reads fixes the gel camera's size
+    for k in ("tactile/left", "tmc/left", "flow/left/cumulative", "flow/left/transient"):
+        if k in shapes:
+            kw["tactile_hw"] = tuple(shapes[k][-2:] if k.startswith("tmc") else shapes[k][-3:-1])
+            break
+    ds = config.get("data") or {}
+    res = ds.get("resolutions") if isinstance(ds, dict) else None
+    if res:
+        kw.setdefault("camera_hw", tuple(res["camera"]))
+        kw.setdefault("tactile_hw", tuple(res["tactile"]))
+    return kw
+
+
+def make_eval_env(task: str, schedule: dict, env_kwargs: dict, flows: bool):
+    from vitacbullet.envs import make_env
+
+    import cv2
+
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    return make_env(task, tmc=True, flows=flows, attempt_schedule=schedule, **env_kwargs)
+
+
+def summarize(episodes: list, stages: tuple) -> dict:
+    from vitacbullet.evaluation.stats import wilson_interval
+
+    n = len(episodes)
+    out = {}
+    for s in stages:
+        k = sum(bool(e["stages"][s]) for e in episodes)
+        lo, hi = wilson_interval(k, n)
+        out[s] = {"success": k / n if n else 0.0, "successes": k, "ci95": [round(lo, 4), round(hi, 4)]}
+    return out
+
+
+@holds_dir("out", "an evaluation")
+def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: str = "none", video: int = 0,
+             workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
+             max_steps: int | None = None, task: str | None = None, executor: str | None = None,
+             n_action_steps: int | None = None, position: int | None = None, observe=None,
+             ensemble_coeff: float | None = None) -> dict:
+    """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
+
+    ``observe(k, row)``: called at every step with episode k's row: the observation and the ``action``
+    the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
+    --trace``, ``pencil_trace``).
+    """
+    from tqdm import tqdm
+
+    from vitacbullet.training.checkpoint import load_policy
+    from vitacbullet.envs.torchrl_env import episode_seed
+    from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
+
+    check_choice("lighting mode", lighting, LIGHTING_MODES)
+    check_choice("variation", variation, VARIATIONS)
+    if episodes < 1 or workers < 1:
+        raise VitacError("--episodes and --workers must be at least 1")
+    torch.set_num_threads(1)
+    policy = load_policy(checkpoint)
+    if executor is not None or n_action_steps is not None or ensemble_coeff is not None:  # else the checkpoint's
+        policy.set_executor(executor, n_action_steps, ensemble_coeff)
+    cfg = policy.config
+    ckpt_task = cfg.get("task")
+    if task is not None and ckpt_task is not None and task != ckpt_task:
+        raise VitacError(f"checkpoint {checkpoint} was trained on {ckpt_task!r}, not {task!r}; "
+                         "evaluate it on its own task or train one for this task")
+    task = task or ckpt_task
+    if task is None:
+        raise VitacError(f"checkpoint {checkpoint} does not record its task; pass --task")
+    tcls = task_class(task)
+    check_task_revision(task, cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
+                        "train it again on demos of this version")
+    out = Path(out)
+    settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
+                "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
+                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
+                **_ensemble_setting(cfg)}
+    ep_dir = out / "episodes"
+    if ep_dir.exists() and any(ep_dir.iterdir()) and not resume:
+        raise VitacError(f"{out} already holds evaluation episodes; pass --resume or choose a new --out")
+    if resume and (out / "settings.json").exists():
+        old = read_json(out / "settings.json", "evaluation settings")
+        if {k: old.get(k) for k in settings if k != "episodes"} != {k: v for k, v in settings.items() if k != "episodes"}:
+            raise VitacError(f"--resume: {out / 'settings.json'} describes another evaluation ({old}); "
+                             "use the same arguments or a new --out")
+    ep_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "settings.json", settings)
+    done = {}
+    for f in ep_dir.glob("*.json"):
+        r = read_json(f, "episode result")
+        done[int(r["episode"])] = r
+    todo = [k for k in range(episodes) if k not in done]
+    env_kwargs = env_kwargs_for(cfg)
+    env_kwargs.update(lighting=lighting, variation=variation)
+    if max_steps:
+        env_kwargs["max_steps"] = max_steps
+    flows = any(k.startswith("flow/") for k in cfg["obs_keys"])
+    names = failure_names(tcls)
+    videos = {}
+    if todo:
+        w = min(workers, len(todo))
+        base = EVAL_BASE + int(seed)
+        skip = sorted(done)
+        fns = [functools.partial(make_eval_env, task, {"seed": base, "first": i, "stride": w, "skip": skip},
+                                 env_kwargs, flows) for i in range(w)]
+        env = _batched_env(fns)
+        try:
+            policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
+            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base,
+                     position, observe)
+        finally:
+            env.close(raise_if_closed=False)  # a spec check may fail before the workers start
+    results = [done[k] for k in sorted(done) if k < episodes]
+    summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
+               "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"), **_ensemble_setting(cfg),
+               "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
+               "episodes": len(results), "stages": summarize(results, tcls.stages),
+               "failures": failure_counts(results), "per_episode": results,
+               "seeds": [episode_seed(EVAL_BASE + int(seed), k) for k in range(episodes)],
+               "videos": sorted(str(p) for p in out.glob("videos/*.mp4"))}
+    write_json_atomic(out / "results.json", summary)
+    (out / "results.md").write_text(results_markdown(summary))
+    return summary
+
+
+def _ensemble_setting(cfg) -> dict:
+    """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
+    option existed still match on --resume)."""
+    from vitacbullet.algorithms.act.configuration_act import ENSEMBLE_COEFF
+
+    coeff = cfg.get("ensemble_coeff", ENSEMBLE_COEFF)
+    return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != ENSEMBLE_COEFF else {}
+
+
+def _batched_env(fns):
+    from torchrl.envs import ParallelEnv, SerialEnv
+
+    if len(fns) == 1:
+        return SerialEnv(1, fns)
+    return ParallelEnv(len(fns), fns, mp_start_method="fork")
+
+
+def _scalar_privileged(priv) -> dict:
+    """The task's scalar ground truth at the episode's end (forces, progress fractions), for analysis."""
+    return {k: round(float(v), 4) for k, v in priv.items() if v.numel() == 1 and k != "attempt"}
+
+
+def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base,
+             position=None, observe=None):
+    """Run episodes until every one in ``todo`` is written; ``base`` seeds each episode's policy noise."""
+    from vitacbullet.envs.torchrl_env import episode_seed
+
+    from tqdm import tqdm
+
+    from vitacbullet.evaluation.frames import compose_frame
+    from vitacbullet.evaluation.video import write_mp4
+
+    bar = tqdm(total=len(todo), desc=f"eval {policy.config['policy']}", unit="ep", disable=not progress,
+               position=position)
+    remaining = set(todo)
+    td = env.reset()
+    policy.reset(seeds=[episode_seed(base, k) for k in td["privileged", "attempt"].tolist()])
+    frames = {i: [] for i in range(env.batch_size[0])}
+    steps = torch.zeros(env.batch_size[0], dtype=torch.long)
+    try:
+        while remaining:
+            attempts = td["privileged", "attempt"].tolist()
+            for i, k in enumerate(attempts):
+                if k < video and k in remaining:
+                    frames[i].append(compose_frame(td[i], caption=f"episode {k}  step {int(steps[i])}"))
+            with torch.no_grad():
+                td = policy.act(td)
+            if observe is not None:
+                for i, k in enumerate(attempts):
+                    if k in remaining:
+                        observe(k, td[i])
+            td, td_next = env.step_and_maybe_reset(td)
+            steps += 1
+            nxt = td["next"]
+            ended = nxt["done"].reshape(-1)
+            for i in torch.nonzero(ended).flatten().tolist():
+                k = attempts[i]
+                if k in remaining:
+                    rec = {"episode": k, "steps": int(steps[i]),
+                           "stages": {s: bool(nxt["stage", s][i]) for s in stages},
+                           "success": bool(nxt["success"][i]), "failure": names[int(nxt["failure"][i])],
+                           "final_tcp": [round(float(x), 6) for x in nxt["proprio"][i, 7:10]],
+                           "final": _scalar_privileged(nxt["privileged"][i])}
+                    write_json_atomic(out / "episodes" / f"{k:04d}.json", rec)
+                    done[k] = rec
+                    remaining.discard(k)
+                    bar.update(1)
+                    if k < video and frames[i]:
+                        frames[i].append(compose_frame(nxt[i], caption=f"episode {k}: "
+                                                       f"{'success' if rec['success'] else rec['failure']}"))
+                        videos[k] = write_mp4(out / "videos" / f"episode_{k:03d}.mp4", frames[i])
+                frames[i] = []
+                steps[i] = 0
+            if ended.any():
+                rows = torch.nonzero(ended).flatten().tolist()
+                policy.reset(rows, seeds=[episode_seed(base, int(td_next["privileged", "attempt"][i])) for i in rows])
+            td = td_next
+    finally:
+        bar.close()
+
+
+def results_markdown(summary: dict) -> str:
+    st = summary["stages"]
+    # an ablation variant is the policy plus its options; without them the title reads like the full method
+    opts = ", ".join(f"{k}={v}" for k, v in sorted((summary.get("options") or {}).items()))
+    title = f"{summary['policy']} ({opts})" if opts else summary["policy"]
+    lines = [f"# {title} on {summary['task']}",
+             "", f"lighting `{summary['lighting']}`, variation `{summary['variation']}`, "
+             f"{summary['episodes']} episodes, seed {summary['seed']}", "",
+             "| stage | success | 95 % CI (Wilson) |", "|---|---|---|"]
+    for s, v in st.items():
+        lines.append(f"| {s} | {100 * v['success']:.1f} % ({v['successes']}/{summary['episodes']}) | "
+                     f"{100 * v['ci95'][0]:.1f}–{100 * v['ci95'][1]:.1f} % |")
+    if summary["failures"]:
+        lines += ["", "Failures: " + ", ".join(f"{k}: {v}" for k, v in summary["failures"].items())]
+    finals = [e["final"] for e in summary["per_episode"] if e.get("final")]
+    if finals:  # the task's ground truth at each episode's end: how close the failures came
+        lines += ["", "| at episode end | mean | min | max |", "|---|---|---|---|"]
+        for k in sorted(set().union(*finals)):
+            v = [f[k] for f in finals if k in f]
+            lines.append(f"| {k} | {sum(v) / len(v):.3g} | {min(v):.3g} | {max(v):.3g} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,247 @@
+"""The one training loop for every policy (ACT family, Diffusion Policy, Policy Consensus).
+
+Policy convention (what this loop and ``checkpoint.load_policy`` call; a policy is an ``nn.Module``):
+
+- ``Cls.from_dataset(name, preset, info, options) -> policy``  (classmethod). ``info`` is
+  ``vitacbullet.data.dataset.dataset_info(td, meta)``: {"task", "shapes": {"pixels/third": [H,W,3], ...},
+  "proprio_dim", "action_dim", ...}. ``options`` is a dict of user options (e.g. fusion, tactile_repr,
+  any preset override); unknown ones -> VitacError.
+- ``Cls.from_config(config) -> policy``  (classmethod): the same architecture, untrained; the loader then
+  loads ``model.safetensors`` strictly (normalization statistics are buffers, so they come back too).
+- ``policy.config``: a JSON-serializable dict, written as config.json. Required entries:
+  ``policy`` (name), ``preset``, ``options``, ``obs_keys`` (list of "a/b" key strings the policy reads),
+  ``obs_shapes`` ({key: per-frame shape}), ``chunk_size`` (K future actions per training sample),
+  ``train`` (the training hyperparameters, see algorithms/presets.py TRAIN_PRESETS: lr, weight_decay,
+  batch_size, steps, warmup_steps, grad_clip, save_every, val_every, log_every, val_batches, keep_last).
+  Optional: ``action_offset`` (chunk starts at t + offset; e.g. −(n_obs−1) for DP), ``obs_horizon``
+  (observation keys arrive with a time dim (B, T_o, ...), oldest first, repeat-padded at episode starts).
+- ``policy.fit_stats(train_td) -> summary dict``: normalization statistics from the TRAINING split only
+  (store them as buffers); called once before the first step (not on resume).
+- ``policy.loss(batch) -> TensorDict`` of scalars; entries named ``loss_*`` are summed and optimized, the
+  others are logged. ``batch`` holds the obs keys (uint8 HWC pixels/tactile, float tmc/proprio),
+  ``action`` (B, A), ``action_chunk`` (B, K, A) and ``action_is_pad`` (B, K) (True = beyond the episode end).
+- optional ``policy.param_groups() -> list`` for the optimizer (default: all parameters, one group).
+- optional ``policy.on_step_end(step)`` after every optimizer step (e.g. an EMA update).
+- ``policy.act(td)``, ``policy.reset(env_ids)``, ``policy.check_obs_keys(shapes)``: see algorithms/executor.py
+  (``ChunkPolicy`` mixin gives all three on top of ``predict_chunk(obs_td) -> (B, K, A)`` in env units).
+
+Run directory (``--out``): ``checkpoints/step_<N>/{model.safetensors, config.json, train_state.pt}`` and
+``checkpoints/latest.json`` (see algorithms/checkpoint.py; ``load_policy(out)`` follows latest.json),
+``logs/scalars/{train,val}/*.csv`` (torchrl CSVLogger; tensorboard too when installed), ``train_summary.json``.
+config.json = ``policy.config`` + {"checkpoint": {step, format_version, versions}} and, set by this loop,
+``data`` (path, episodes, train/val frames) and ``seed``; ``fit_stats``'s summary goes in ``normalization``.
+
+Randomness: the global torch RNG (seeded once with ``seed``; used by init, dropout, CVAE noise, diffusion
+noise) and the replay buffer's own ``torch.Generator`` are both saved in train_state.pt, so ``--resume``
+continues bit-exactly. Use ``torch.*`` random draws (not numpy/random) inside policies.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from vitacbullet.training import checkpoint as ckpt
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.io import holds_dir
+from vitacbullet.tasks import check_task_revision
+
+
+def cosine_with_warmup(warmup: int, total: int, floor: float = 0.0):
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / max(1, warmup)
+        p = min(1.0, (step - warmup) / max(1, total - warmup))
+        return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
+    return f
+
+
+def _sum_losses(out: TensorDict) -> torch.Tensor:
+    terms = [v for k, v in out.items() if isinstance(k, str) and k.startswith("loss_")]
+    if not terms:
+        raise RuntimeError("policy.loss() returned no 'loss_*' entry")
+    return sum(terms)
+
+
+@torch.no_grad()
+def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) -> dict:
+    from vitacbullet.data.dataset import fixed_batches
+
+    was = policy.training
+    policy.eval()
+    sums, n = {}, 0
+    for b in fixed_batches(val_td, spec, batch_size, max_batches):
+        out = policy.loss(b.to(device))
+        w = b.batch_size[0]
+        for k, v in out.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * w
+        sums["loss"] = sums.get("loss", 0.0) + float(_sum_losses(out)) * w
+        n += w
+    policy.train(was)
+    return {k: v / max(1, n) for k, v in sums.items()}
+
+
+@holds_dir("out", "a training")
+def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
+          options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
+          stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None) -> dict:
+    """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
+
+    ``position``: the progress bar's line (the benchmark's parallel jobs each draw on their own).
+
+    ``stop_after``: stop (with a checkpoint) after this many total steps, as if the job were killed
+    there; a later ``resume=True`` call finishes the run (used by the bit-exact resume test).
+    """
+    from tqdm import tqdm
+
+    from vitacbullet.training.presets import PRESETS
+    from vitacbullet.algorithms.common.registry import policy_class
+    from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, dataset_info, load_dataset,
+                                          split_by_episode)
+    from vitacbullet.io import read_json, write_json_atomic
+
+    check_choice("preset", preset, PRESETS)
+    out = Path(out)
+    options = dict(options or {})
+    if ckpt.has_checkpoint(out) and not resume:
+        raise VitacError(f"{out} already holds a checkpoint; pass --resume to continue it, or choose a new --out")
+    if resume and not ckpt.has_checkpoint(out):
+        raise VitacError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a new run")
+    td, meta = load_dataset(data)
+    check_task_revision(meta.get("task"), meta.get("task_revision", 1), f"dataset {data}", "record the demos again")
+    info = dataset_info(td, meta)
+    train_td, val_td = split_by_episode(td, val_fraction)
+
+    torch.manual_seed(seed)
+    cls = policy_class(policy)
+    if resume:
+        step_dir = ckpt.resolve_checkpoint(out)
+        saved = ckpt.read_config(step_dir)
+        for k, want in (("policy", policy), ("preset", preset), ("options", options)):
+            if saved.get(k) != want:
+                raise VitacError(f"--resume: {out} was trained with {k}={saved.get(k)!r}, not {want!r}; "
+                                 "pass the same arguments, or train into a new --out")
+        model = cls.from_config(saved)
+        model.load_state_dict(ckpt.load_weights(step_dir), strict=True)
+        model.config.update({k: v for k, v in saved.items() if k != "checkpoint"})
+        state = ckpt.load_train_state(step_dir)
+    else:
+        model = cls.from_dataset(policy, preset, info, options)
+        model.config["data"] = {"path": str(Path(data).resolve()), "episodes": info["episodes"],
+                                "train_frames": train_td.batch_size[0],
+                                "val_frames": 0 if val_td is None else val_td.batch_size[0],
+                                "resolutions": meta.get("resolutions"),  # evaluation makes its env with these
+                                "task_revision": meta.get("task_revision", 1)}
+        model.config["seed"] = seed
+        model.fit_stats(train_td)
+        state = None
+    model.to(device)
+    hp = model.config["train"]
+    total = int(steps if steps is not None else (state["total_steps"] if state else hp["steps"]))
+    model.config["train"]["steps"] = total
+    spec = BatchSpec.from_config(model.config)
+    gen = torch.Generator().manual_seed(seed + 1)
+    sampler = ChunkSampler(train_td, spec, int(hp["batch_size"]), gen)
+    params = model.param_groups() if hasattr(model, "param_groups") else model.parameters()
+    opt = torch.optim.AdamW(params, lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(int(hp["warmup_steps"]), total))
+    start = 0
+    if state is not None:
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["rng_torch"])
+        gen.set_state(state["rng_sampler"])
+        if "rng_cuda" in state and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["rng_cuda"])
+        start = int(state["step"])
+        if int(state["total_steps"]) != total:
+            print(f"note: resuming a {state['total_steps']}-step schedule as a {total}-step one (not bit-exact)")
+
+    # wall time of earlier invocations, kept in every checkpoint: a run killed before it wrote its
+    # summary still counts the time up to its last checkpoint when resumed
+    earlier = read_json(out / "train_summary.json", "training summary") if (out / "train_summary.json").exists() else {}
+    prior = 0.0
+    if state is not None:
+        prior = float(state.get("seconds_elapsed", earlier.get("seconds_total", earlier.get("seconds", 0.0))))
+
+    def save(step):
+        ts = {"step": step, "total_steps": total, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+              "rng_torch": torch.get_rng_state(), "rng_sampler": gen.get_state(),
+              "seconds_elapsed": prior + time.perf_counter() - t0}
+        if torch.cuda.is_available():
+            ts["rng_cuda"] = torch.cuda.get_rng_state_all()
+        return ckpt.save_checkpoint(out, model, step, ts, keep_last=int(hp.get("keep_last", 2)))
+
+    logger = _make_logger(out)
+    end = total if stop_after is None else min(total, int(stop_after))
+    bar = tqdm(range(start, end), initial=start, total=end, desc=f"train {policy}", disable=not progress,
+               dynamic_ncols=True, position=position)
+    hook = getattr(model, "on_step_end", None)
+    model.train()
+    last, t0, val = {}, time.perf_counter(), None
+    for step in bar:
+        batch = sampler.sample().to(device)
+        out_td = model.loss(batch)
+        loss = _sum_losses(out_td)
+        if not torch.isfinite(loss):
+            raise VitacError(f"training loss became {float(loss)} at step {step}; lower the learning rate "
+                             "(--set lr=...) or check the dataset for NaN values")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        # grad_clip <= 0 means "no clipping" (clip_grad_norm_ with 0 would zero every gradient)
+        clip = float(hp["grad_clip"]) if float(hp["grad_clip"]) > 0 else float("inf")
+        gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
+        opt.step()
+        sched.step()
+        if hook is not None:
+            hook(step + 1)
+        done = step + 1
+        if done % int(hp["log_every"]) == 0 or done == end:
+            last = {k: float(v.detach()) for k, v in out_td.items()}
+            last.update(loss=float(loss.detach()), grad_norm=float(gnorm), lr=sched.get_last_lr()[0])
+            for k, v in last.items():
+                logger.log_scalar(f"train/{k}", v, step=done)
+            bar.set_postfix(loss=f"{last['loss']:.4f}")
+        if val_td is not None and (done % int(hp["val_every"]) == 0 or done == total):
+            val = validate(model, val_td, spec, int(hp["batch_size"]), int(hp["val_batches"]), device)
+            for k, v in val.items():
+                logger.log_scalar(f"val/{k}", v, step=done)
+        if done % int(hp["save_every"]) == 0 or done == end:
+            save(done)
+    bar.close()
+    if start >= end and not ckpt.has_checkpoint(out):
+        save(end)
+    seconds = time.perf_counter() - t0
+    if start >= end and earlier.get("steps_done") == end:
+        return earlier  # a finished run resumed again: nothing trained, keep its record (and its times)
+    summary = {"policy": policy, "preset": preset, "options": options, "steps_done": max(start, end),
+               "total_steps": total, "train": last or earlier.get("train"), "val": val or earlier.get("val"),
+               "seconds": seconds,
+               # wall time over every invocation of this run (a killed and resumed run adds up)
+               "seconds_total": seconds + prior,
+               "checkpoint": str(ckpt.resolve_checkpoint(out))}
+    write_json_atomic(out / "train_summary.json", summary)
+    return summary
+
+
+def _make_logger(out: Path):
+    from torchrl.record import CSVLogger
+
+    try:  # tensorboard if installed, else CSV (always available)
+        import tensorboard  # noqa: F401
+        from torchrl.record import TensorboardLogger
+        return _Both(CSVLogger(exp_name="logs", log_dir=str(out)), TensorboardLogger(exp_name="tb", log_dir=str(out)))
+    except ImportError:
+        return CSVLogger(exp_name="logs", log_dir=str(out))
+
+
+class _Both:
+    def __init__(self, *loggers):
+        self.loggers = loggers
+
+    def log_scalar(self, name, value, step=None):
+        for lg in self.loggers:
+            lg.log_scalar(name, value, step=step)
