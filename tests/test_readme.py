@@ -1,9 +1,25 @@
-"""The README is what a new user reads first: its commands, tables and links must be the real ones."""
+"""The README and the pages under docs/ are what a new user reads first: their commands, tables and links
+must be the real ones, and they speak of dates, commits and task revisions, not of work sessions."""
 import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 BEGIN, END = "<!-- begin results/benchmark.md -->", "<!-- end results/benchmark.md -->"
+BEGIN_T1, END_T1 = "<!-- begin results/benchmark.md: Table 1 -->", "<!-- end results/benchmark.md: Table 1 -->"
+README_MAX_BYTES = 15360
+
+
+def _block(text: str, begin: str, end: str) -> str:
+    assert text.count(begin) == 1 and text.count(end) == 1, (begin, end)
+    return text.split(begin, 1)[1].split(end, 1)[0].strip("\n")
+
+
+def _table1(report: str) -> str:
+    """Table 1 of the benchmark's report: from its heading to the next table's."""
+    start = report.index("### Table 1")
+    nxt = report.find("\n### ", start + 1)
+    return report[start:nxt if nxt >= 0 else len(report)].strip("\n")
 
 
 def test_ci_runs_the_readme_test_command():
@@ -13,13 +29,46 @@ def test_ci_runs_the_readme_test_command():
     assert command == ci
 
 
-def test_the_readme_shows_the_committed_tables():
-    """The tables in the README are results/benchmark.md as the benchmark wrote it, not a copy that can
-    drift: after regenerating the report, paste it between the two markers again."""
+def test_the_docs_show_the_committed_tables():
+    """The tables are results/benchmark.md as the benchmark wrote it, not a copy that can drift: after
+    regenerating the report, paste it between the markers again (Table 1 alone in the README, the whole
+    report in docs/results.md)."""
+    report = (ROOT / "results" / "benchmark.md").read_text()
     readme = (ROOT / "README.md").read_text()
-    assert readme.count(BEGIN) == 1 and readme.count(END) == 1
-    shown = readme.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n")
-    assert shown == (ROOT / "results" / "benchmark.md").read_text().strip("\n")
+    assert _block(readme, BEGIN_T1, END_T1) == _table1(report)
+    results = (ROOT / "docs" / "results.md").read_text()
+    assert _block(results, BEGIN, END) == report.strip("\n")
+
+
+def test_table1_is_cut_at_the_next_table():
+    report = "intro\n\n### Table 1: x\n\n| a |\n\n### Table 2: y\n\n| b |\n"
+    assert _table1(report) == "### Table 1: x\n\n| a |"
+
+
+def test_the_readme_stays_short():
+    size = len((ROOT / "README.md").read_bytes())
+    assert size <= README_MAX_BYTES, f"README.md is {size} bytes; move detail to a page under docs/"
+
+
+def _speaks_of_sessions(text: str) -> list:
+    """Lines that speak of work sessions; pytest's scope="session" is code, not prose about work."""
+    out = []
+    for line in text.split("\n"):
+        cleaned = re.sub(r"""scope\s*=\s*["']session["']""", "", line)
+        if re.search(r"session", cleaned, re.IGNORECASE):
+            out.append(line.strip()[:120])
+    return out
+
+
+def test_no_document_speaks_of_sessions():
+    found = {doc.name: hits for doc in DOCS if (hits := _speaks_of_sessions(doc.read_text()))}
+    assert not found, found
+
+
+def test_the_session_check_catches_a_session_and_spares_pytest_scope():
+    assert _speaks_of_sessions("made in Session 4's run")
+    assert _speaks_of_sessions("the sessions-9-10 section")
+    assert not _speaks_of_sessions('@pytest.fixture(scope="session")')
 
 
 def _slug(heading: str) -> str:  # GitHub's anchors: lower case, punctuation dropped, spaces to hyphens
@@ -36,18 +85,26 @@ def _anchors(text: str) -> set:
     return out
 
 
-def test_every_link_in_the_docs_leads_somewhere():
-    """Relative links (files and #sections) in the README and the results log resolve."""
+def _broken_links(doc: Path) -> list:
     broken = []
-    for doc in (ROOT / "README.md", ROOT / "docs" / "results_log.md"):
-        text = doc.read_text()
-        for target in re.findall(r"\]\(([^)\s]+)\)", text):
-            if re.match(r"^[a-z]+:", target):
-                continue
-            path, _, anchor = target.partition("#")
-            f = (doc.parent / path).resolve() if path else doc
-            if not f.exists():
-                broken.append(f"{doc.name}: {target} (no such file)")
-            elif anchor and f.suffix == ".md" and anchor not in _anchors(f.read_text()):
-                broken.append(f"{doc.name}: {target} (no such section)")
+    for target in re.findall(r"\]\(([^)\s]+)\)", doc.read_text()):
+        if re.match(r"^[a-z]+:", target):
+            continue
+        path, _, anchor = target.partition("#")
+        f = (doc.parent / path).resolve() if path else doc
+        if not f.exists():
+            broken.append(f"{doc.name}: {target} (no such file)")
+        elif anchor and f.suffix == ".md" and anchor not in _anchors(f.read_text()):
+            broken.append(f"{doc.name}: {target} (no such section)")
+    return broken
+
+
+def test_every_link_in_the_docs_leads_somewhere():
+    """Relative links (files and #sections) in the README and every page under docs/ resolve."""
+    broken = [b for doc in DOCS for b in _broken_links(doc)]
     assert not broken, broken
+
+
+def test_the_link_check_finds_a_broken_section(tmp_path):
+    (tmp_path / "a.md").write_text("# Title\n\n[ok](#title) [bad](#nowhere) [file](b.md)\n")
+    assert _broken_links(tmp_path / "a.md") == ["a.md: #nowhere (no such section)", "a.md: b.md (no such file)"]
