@@ -12,11 +12,11 @@ import time
 
 
 def _variants():
-    from vitacbullet.algorithms.common.registry import POLICY_CLASSES
+    from vitacbullet.algorithms import policy_names
 
     out = [("act", {}), ("act_t", {}), ("tactile_act", {}), ("vitacmotor", {}),
            ("vitacmotor_concat", {"fusion": "concat"}), ("vitacmotor_cross_attn", {"fusion": "cross_attn"})]
-    out += [(n, {}) for n in ("dp", "policy_consensus") if n in POLICY_CLASSES]
+    out += [(n, {}) for n in ("dp", "policy_consensus") if n in policy_names()]
     return out
 
 
@@ -24,7 +24,7 @@ def run(quick: bool = False) -> dict:
     """Policies are built first and timed round-robin, so load drift on a shared machine hits all alike."""
     import torch
 
-    from vitacbullet.algorithms.common.registry import policy_class
+    from vitacbullet.algorithms import policy_class
     from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
     from vitacbullet.data.synthetic import write_synthetic_dataset
 

@@ -125,7 +125,7 @@ def test_relative_action_frame(small, one_episode, tmp_path):
     for k in (0, p.cfg.chunk_size - 1):
         off = chunk[:, k] - prop[:, p.action_ref]
         torch.testing.assert_close(scale[k], off.std(0).clamp_min(0.01))
-    assert p.config["action_frame"] == "relative"
+    assert p.config["model"]["action_frame"] == "relative"
     # it trains, and a relative checkpoint predicts around the proprio it is given
     l1, mean_l1 = _fit("act", one_episode, tmp_path / "rel", steps=300, action_frame="relative")
     assert l1 < 0.15 * mean_l1, (l1, mean_l1)
@@ -145,7 +145,7 @@ def test_decoder_semantics_flag(small):
     with torch.no_grad():
         q.decoder[-1].ffn[0].weight.add_(torch.randn_like(q.decoder[-1].ffn[0].weight))
     assert not torch.allclose(b, q.predict_chunk(obs))
-    assert q.config["decoder_semantics"] == "all_layers"
+    assert q.config["model"]["decoder_semantics"] == "all_layers"
 
 
 def test_bad_options_are_clear_errors(small):

@@ -42,7 +42,7 @@ def test_round_trip_gives_identical_actions(saved):
     b = [q.act(obs.clone())["action"] for _ in range(3)]
     assert all(torch.equal(x, y) for x, y in zip(a, b))
     cfg = json.loads((resolve_checkpoint(run) / "config.json").read_text())
-    assert cfg["policy"] == "vitacmotor" and cfg["decoder_semantics"] == "all_layers"
+    assert cfg["policy"] == "vitacmotor" and cfg["model"]["decoder_semantics"] == "all_layers"
     assert cfg["obs_shapes"]["tactile/left"] == [24, 32, 3] and "versions" in cfg["checkpoint"]
     assert len(cfg["normalization"]["action"]["mean"]) == 7
 
@@ -104,7 +104,7 @@ def test_weights_from_another_config_are_a_clear_error(saved):
     _, _, run = saved
     f = resolve_checkpoint(run) / "config.json"
     cfg = json.loads(f.read_text())
-    cfg["enc_layers"] = 3
+    cfg["model"]["enc_layers"] = 3
     f.write_text(json.dumps(cfg))
     with pytest.raises(VitacError, match="do not match config.json"):
         load_policy(run)

@@ -146,7 +146,8 @@ def test_consensus_trains_in_the_loop_and_acts(data, tmp_path):
 
 def test_consensus_cpu_preset_uses_two_level_experts():
     """Two experts per denoising step: the cpu preset halves each U-Net's depth, not DP's (latency budget)."""
-    from vitacbullet.algorithms.diffusion.configuration_diffusion import ConsensusConfig, DiffusionConfig
+    from vitacbullet.algorithms.consensus.configuration_consensus import ConsensusConfig
+    from vitacbullet.algorithms.diffusion.configuration_diffusion import DiffusionConfig
 
     dims = dict(action_dim=7, proprio_dim=14)
     assert ConsensusConfig.from_preset("cpu", **dims).down_dims == (32, 64)
@@ -161,11 +162,12 @@ def test_cpu_training_steps_dp_and_consensus(data):
     """DP's cpu preset trains 9000 steps (it grasped nothing at 4000); Policy Consensus keeps 4000 (its
     steps cost ~1.8x); an explicit option still wins."""
     _, _, info = data
-    from vitacbullet.algorithms.diffusion.configuration_diffusion import ConsensusConfig, DiffusionConfig, make_config
+    from vitacbullet.algorithms.consensus.configuration_consensus import ConsensusConfig
+    from vitacbullet.algorithms.diffusion.configuration_diffusion import DiffusionConfig
 
-    assert make_config(DiffusionConfig, "dp", "cpu", info, {})[1]["steps"] == 9000
-    assert make_config(ConsensusConfig, "policy_consensus", "cpu", info, {})[1]["steps"] == 4000
-    assert make_config(ConsensusConfig, "policy_consensus", "cpu", info, {"steps": 7})[1]["steps"] == 7
+    assert DiffusionConfig.from_dataset("dp", "cpu", info, {})[1]["steps"] == 9000
+    assert ConsensusConfig.from_dataset("policy_consensus", "cpu", info, {})[1]["steps"] == 4000
+    assert ConsensusConfig.from_dataset("policy_consensus", "cpu", info, {"steps": 7})[1]["steps"] == 7
 
 
 def test_shared_pad_encoder_runs_both_pads_as_one_batch(data):

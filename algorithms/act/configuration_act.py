@@ -1,30 +1,24 @@
-"""Configuration of the ACT family (ACT*, ACT+T, TactileACT, ViTacMotor) and its ablations.
+"""Configuration of the ACT baselines: ACT*, ACT + T and TactileACT (Table 1), and ACT's tactile ablation (Table 3).
 
-Architecture per policy (what the options select; see README notes):
-
-| policy        | tokens in the transformer encoder                         | encoder           |
-|---------------|-----------------------------------------------------------|-------------------|
-| act           | [z, proprio] + camera tokens (+ one tactile repr, own ResNet, if tactile_repr≠none) | DETR post-norm |
-| act_t         | [z, proprio ‖ pooled tactile features] + camera tokens; tactile through the camera ResNet | DETR post-norm |
-| tactile_act   | [z, proprio] + camera tokens + tactile tokens (own ResNet) | DETR post-norm   |
-| vitacmotor    | p=[z, proprio MLP], I=cameras, T=tactile, Corr=TMC (own ResNets) | fusion=mot/concat/cross_attn (paper residual form) |
+| policy        | tokens in the transformer encoder (DETR post-norm)                              |
+|---------------|---------------------------------------------------------------------------------|
+| act           | [z, proprio] + camera tokens (+ one tactile repr, own ResNet, if tactile_repr≠none) |
+| act_t         | [z, proprio ‖ pooled tactile features] + camera tokens; tactile through the camera ResNet |
+| tactile_act   | [z, proprio] + camera tokens + tactile tokens (own ResNet)                      |
 
 ``tactile_repr`` for ``act`` (Table 3): none | raw (tactile RGB) | cumulative (("flow",pad,"cumulative"), 2 ch) |
-tmc (1 ch); ``act`` with raw builds the same token groups, and so the same network, as ``tactile_act``
-(Table 3's "ACT + raw" row repeats TactileACT's cell exactly: README, session 11).
-For ``vitacmotor`` (Table 2): tmc (T + Corr, default) | raw (T only) | cumulative (T + cumulative flow as
-the Corr modality) | none (vision + proprio only). Table 2: Base = raw+concat, +TMC = tmc+concat,
-+MoT = raw+mot, full = tmc+mot. Table 4: concat / cross_attn / mot, all with tmc.
+tmc (1 ch); ``act`` with raw builds the same token groups, and so the same network, as ``tactile_act``.
+ViTacMotor shares this configuration and its presets (algorithms/vitacmotor/configuration_vitacmotor.py).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
+from typing import ClassVar
 
+from vitacbullet.algorithms.common.base import PolicyConfig
+from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.schema import FUSIONS, TACTILE_REPRS
-
-ACT_FAMILY = ("act", "act_t", "tactile_act", "vitacmotor")
-ENSEMBLE_COEFF = 0.01  # ACT's temporal-ensemble coefficient: nearly a plain mean over the stored chunks
+from vitacbullet.schema import TACTILE_REPRS
 
 # decoder_semantics: "all_layers" feeds every decoder layer in sequence (the fix); "first_layer_only"
 # reproduces the original ACT code, which read the first layer's output (act#10/#25/#52).
@@ -41,9 +35,33 @@ ACTION_FRAMES = ("absolute", "relative")
 # changed: marker motion and shading. "none" is the paper's raw image.
 TACTILE_REFS = ("none", "first")
 
+# The family's presets: model sizes ("model") and training-loop entries that differ from the loop's own
+# table ("train"; none for this family).
+ACT_PRESETS = {
+    "tiny": {"model": dict(hidden=64, ffn=128, heads=2, enc_layers=1, dec_layers=2, vae_enc_layers=1, latent_dim=8,
+                           chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), corr_hw=(24, 32),
+                           resnet_width=8),
+             "train": {}},
+    "cpu": {"model": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
+                          chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
+                          resnet_width=16, corr_resnet_width=8),
+            "train": {}},
+    # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
+    "paper": {"model": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
+                            chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),
+                            corr_hw=(120, 160), resnet_width=64),
+              "train": {}},
+}
+
 
 @dataclass
-class ACTConfig:
+class ACTConfig(PolicyConfig):
+    presets: ClassVar[dict] = ACT_PRESETS
+    not_options: ClassVar[frozenset] = frozenset({"policy", "preset", "cameras", "pads", "proprio_dim", "action_dim"})
+    # policy -> (its default tactile_repr, the ones it accepts)
+    tactile_choices: ClassVar[dict] = {"act": ("none", TACTILE_REPRS), "act_t": ("raw", ("raw",)),
+                                       "tactile_act": ("raw", ("raw",))}
+
     policy: str = "act"
     preset: str = "cpu"
     tactile_repr: str = "none"
@@ -75,76 +93,33 @@ class ACTConfig:
     proprio_dim: int = 14
     action_dim: int = 7
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["camera_hw"], d["tactile_hw"], d["corr_hw"] = list(self.camera_hw), list(self.tactile_hw), list(self.corr_hw)
-        return d
+    def validate_fusion(self) -> None:
+        if self.fusion not in (None, "none"):
+            raise VitacError(f"--fusion applies to vitacmotor only (got {self.fusion!r} for {self.policy}); drop it")
 
+    def validate(self):
+        super().validate()
+        check_choice("policy", self.policy, self.tactile_choices)
+        self.validate_fusion()
+        allowed = self.tactile_choices[self.policy][1]
+        if self.tactile_repr not in allowed:
+            raise VitacError(f"--tactile-repr {self.tactile_repr!r} is not available for {self.policy}; choose one of: "
+                             f"{', '.join(allowed)}")
+        check_choice("decoder_semantics", self.decoder_semantics, DECODER_SEMANTICS)
+        check_choice("executor", self.executor, ("ensemble", "queue"))
+        check_choice("action_frame", self.action_frame, ACTION_FRAMES)
+        check_choice("tactile_ref", self.tactile_ref, TACTILE_REFS)
+        if self.hidden % self.heads:
+            raise VitacError(f"hidden {self.hidden} must be divisible by heads {self.heads}")
+        return self
 
-MODEL_PRESETS = {
-    "tiny": dict(hidden=64, ffn=128, heads=2, enc_layers=1, dec_layers=2, vae_enc_layers=1, latent_dim=8,
-                 chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), corr_hw=(24, 32), resnet_width=8),
-    "cpu": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
-                chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
-                resnet_width=16, corr_resnet_width=8),
-    # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
-    "paper": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
-                  chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),
-                  corr_hw=(120, 160), resnet_width=64),
-}
-
-DEFAULT_TACTILE = {"act": "none", "act_t": "raw", "tactile_act": "raw", "vitacmotor": "tmc"}
-ALLOWED_TACTILE = {"act": TACTILE_REPRS, "act_t": ("raw",), "tactile_act": ("raw",), "vitacmotor": TACTILE_REPRS}
-
-
-def make_act_config(name: str, preset: str, info: dict, options: dict) -> tuple[ACTConfig, dict]:
-    """Build (model config, train overrides) from a policy name, preset, dataset info and user options.
-
-    ``options`` may hold ``fusion``, ``tactile_repr``, any ACTConfig field (e.g. ``chunk_size``) and
-    any training-preset key (e.g. ``lr``); anything else is a VitacError naming the allowed keys.
-    """
-    from vitacbullet.training.presets import PRESETS, TRAIN_PRESETS
-
-    check_choice("policy", name, ACT_FAMILY)
-    check_choice("preset", preset, PRESETS)
-    options = dict(options or {})
-    kw = dict(MODEL_PRESETS[preset])
-    tactile = options.pop("tactile_repr", None) or DEFAULT_TACTILE[name]
-    fusion = options.pop("fusion", None)
-    if name == "vitacmotor":
-        fusion = fusion or "mot"
-        check_choice("fusion", fusion, FUSIONS)
-    elif fusion not in (None, "none"):
-        raise VitacError(f"--fusion applies to vitacmotor only (got {fusion!r} for {name}); drop it")
-    else:
-        fusion = "none"
-    if tactile not in ALLOWED_TACTILE[name]:
-        raise VitacError(f"--tactile-repr {tactile!r} is not available for {name}; choose one of: "
-                         f"{', '.join(ALLOWED_TACTILE[name])}")
-    if name == "vitacmotor" and fusion == "cross_attn" and tactile == "none":
-        raise VitacError("fusion 'cross_attn' needs tactile tokens to attend to; use --tactile-repr tmc|raw|cumulative")
-    model_fields = {f.name for f in fields(ACTConfig)} - {"policy", "preset", "cameras", "pads",
-                                                          "proprio_dim", "action_dim"}
-    train = {}
-    for k, v in options.items():
-        if k in model_fields:
-            kw[k] = tuple(v) if k.endswith("_hw") else v
-        elif k in TRAIN_PRESETS[preset]:
-            train[k] = v
-        else:
-            raise VitacError(f"unknown option {k!r} for {name}; choose from: "
-                             f"{', '.join(sorted(model_fields | set(TRAIN_PRESETS[preset])))}")
-    shapes = info["shapes"]
-    cameras = [c for c in ("third", "wrist") if f"pixels/{c}" in shapes]
-    pads = [p for p in ("left", "right") if f"tactile/{p}" in shapes]
-    if not cameras:
-        raise VitacError("the dataset has no ('pixels', cam) images; the ACT family needs at least one camera")
-    cfg = ACTConfig(policy=name, preset=preset, tactile_repr=tactile, fusion=fusion, cameras=cameras, pads=pads,
-                    proprio_dim=int(info["proprio_dim"]), action_dim=int(info["action_dim"]), **kw)
-    check_choice("decoder_semantics", cfg.decoder_semantics, DECODER_SEMANTICS)
-    check_choice("executor", cfg.executor, ("ensemble", "queue"))
-    check_choice("action_frame", cfg.action_frame, ACTION_FRAMES)
-    check_choice("tactile_ref", cfg.tactile_ref, TACTILE_REFS)
-    if cfg.hidden % cfg.heads:
-        raise VitacError(f"hidden {cfg.hidden} must be divisible by heads {cfg.heads}")
-    return cfg, train
+    @classmethod
+    def dataset_fields(cls, name: str, info: dict, model: dict) -> dict:
+        shapes = info["shapes"]
+        cameras = [c for c in ("third", "wrist") if f"pixels/{c}" in shapes]
+        if not cameras:
+            raise VitacError("the dataset has no ('pixels', cam) images; the ACT family needs at least one camera")
+        return {**super().dataset_fields(name, info, model), "policy": name,
+                "tactile_repr": model.get("tactile_repr") or cls.tactile_choices[name][0],
+                "fusion": model.get("fusion") or cls.__dataclass_fields__["fusion"].default,
+                "cameras": cameras, "pads": [p for p in ("left", "right") if f"tactile/{p}" in shapes]}

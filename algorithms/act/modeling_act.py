@@ -1,8 +1,8 @@
-"""One ACT-style CVAE model for ACT*, ACT+T, TactileACT and ViTacMotor (tokenizers and fusion differ).
+"""ACT (Zhao et al. 2023) as a CVAE policy: ACT*, ACT + T and TactileACT; ViTacMotor builds on it.
 
 Forward pass: images → ResNet-18 (per modality) → 1×1 conv → tokens with 2D sine positions;
-[z, proprio] state tokens; a transformer encoder (DETR post-norm for the ACT baselines, MoT /
-concat / cross-attention for ViTacMotor); an ACT decoder whose K learned queries cross-attend the
+[z, proprio] state tokens; a DETR post-norm transformer encoder (ViTacMotor swaps in its fusion
+encoder, algorithms/vitacmotor/); an ACT decoder whose K learned queries cross-attend the
 encoder output and regress the normalized action chunk. Training: L1 over valid (non-padded)
 entries + β·KL (summed over latent dims, mean over batch); z = 0 at inference.
 
@@ -17,13 +17,14 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torch import nn
 
-from vitacbullet.algorithms.common.base import Policy
-from vitacbullet.algorithms.act.configuration_act import ACTConfig, make_act_config
+from vitacbullet.algorithms.act.configuration_act import ACTConfig
+from vitacbullet.algorithms.common.base import Policy, register_policy, subsample
 from vitacbullet.algorithms.common.encoders import ResNet18, resize
 from vitacbullet.algorithms.common.executor import ChunkPolicy
-from vitacbullet.algorithms.vitacmotor.mot import FusionEncoder
 from vitacbullet.algorithms.common.normalize import Normalizer
+from vitacbullet.algorithms.common.transformer import detr_encoder
 from vitacbullet.data.dataset import action_chunks, first_frame_key, key_str, key_tuple
+from vitacbullet.errors import VitacError
 from vitacbullet.schema import action_reference_index
 
 
@@ -66,49 +67,42 @@ class DecoderLayer(nn.Module):
         return self.norms[2](tgt + self.drops[2](self.ffn(tgt)))
 
 
-# modality groups: (name, modality, input kind, backbone id). Order = token order after [z, proprio].
-def _token_groups(cfg: ACTConfig) -> list[dict]:
-    cams = [("pixels", c) for c in cfg.cameras]
-    tac = [("tactile", p) for p in cfg.pads]
-    tmc = [("tmc", p) for p in cfg.pads]
-    flow = [("flow", p, "cumulative") for p in cfg.pads]
-    g = [dict(name="cameras", modality="I", kind="rgb", backbone="vision", keys=cams, hw=cfg.camera_hw)]
-    repr_group = {
-        "raw": dict(name="tactile", modality="T", kind="rgb", backbone="tactile", keys=tac),
-        "tmc": dict(name="tmc", modality="Corr", kind="tmc", backbone="corr", keys=tmc, hw=cfg.corr_hw),
-        "cumulative": dict(name="flow", modality="Corr", kind="flow", backbone="corr", keys=flow, hw=cfg.corr_hw),
+def camera_group(cfg: ACTConfig) -> dict:
+    """Every camera's tokens, side by side, through one ResNet."""
+    return dict(name="cameras", modality="I", kind="rgb", backbone="vision", keys=[("pixels", c) for c in cfg.cameras],
+                hw=cfg.camera_hw)
+
+
+def repr_groups(cfg: ACTConfig) -> dict:
+    """The token group of each tactile representation: (name, modality, input kind, backbone id, keys)."""
+    return {
+        "raw": dict(name="tactile", modality="T", kind="rgb", backbone="tactile", keys=[("tactile", p) for p in cfg.pads]),
+        "tmc": dict(name="tmc", modality="Corr", kind="tmc", backbone="corr", keys=[("tmc", p) for p in cfg.pads],
+                    hw=cfg.corr_hw),
+        "cumulative": dict(name="flow", modality="Corr", kind="flow", backbone="corr",
+                           keys=[("flow", p, "cumulative") for p in cfg.pads], hw=cfg.corr_hw),
     }
-    if cfg.pads and cfg.policy == "act_t":
-        g.append(dict(name="tactile", modality="T", kind="rgb", backbone="vision", keys=tac, pooled=True))
-    elif cfg.pads and cfg.policy == "tactile_act":
-        g.append(repr_group["raw"])
-    elif cfg.pads and cfg.policy == "act" and cfg.tactile_repr != "none":
-        g.append(repr_group[cfg.tactile_repr])
-    elif cfg.pads and cfg.policy == "vitacmotor" and cfg.tactile_repr != "none":
-        g.append(repr_group["raw"])
-        if cfg.tactile_repr in ("tmc", "cumulative"):
-            g.append(repr_group[cfg.tactile_repr])
-    for x in g:
-        x.setdefault("hw", cfg.tactile_hw)
-        x.setdefault("pooled", False)
-    if cfg.policy in ("act_t", "tactile_act") and not cfg.pads:
-        from vitacbullet.errors import VitacError
-        raise VitacError(f"{cfg.policy} needs ('tactile', pad) images; the dataset has none")
-    return g
 
 
 IN_CHANNELS = {"rgb": 3, "tmc": 1, "flow": 2}
 MODALITY_ORDER = ("p", "I", "T", "Corr")
 
 
+@register_policy("act", "act_t", "tactile_act")
 class ACTPolicy(ChunkPolicy, Policy):
+    config_class = ACTConfig
+
     def __init__(self, cfg: ACTConfig, train: dict | None = None, obs_shapes: dict | None = None,
                  task: str | None = None):
         super().__init__()
+        cfg = cfg.validate()
         self.cfg = cfg
         self.name = cfg.policy
         d = cfg.hidden
-        self.groups = _token_groups(cfg)
+        self.groups = self.token_groups(cfg)
+        for x in self.groups:
+            x.setdefault("hw", cfg.tactile_hw)
+            x.setdefault("pooled", False)
         self.backbones = nn.ModuleDict()
         for g in self.groups:
             if g["backbone"] not in self.backbones:
@@ -120,23 +114,19 @@ class ACTPolicy(ChunkPolicy, Policy):
                                          for g in self.groups if not g["pooled"]})
         n_pooled = sum(len(g["keys"]) for g in self.groups if g["pooled"])
         p = cfg.proprio_dim
-        if cfg.policy == "vitacmotor":  # the paper's proprio MLP encoder
-            self.state_proj = nn.Sequential(nn.Linear(p, d), nn.ReLU(), nn.Linear(d, d))
-        else:  # ACT's linear proprio token; ACT+T concatenates pooled tactile features into it
-            self.state_proj = nn.Linear(p + n_pooled * c_feat, d)
+        self.state_proj = self.make_state_proj(p + n_pooled * c_feat, d)
         self.latent_proj = nn.Linear(cfg.latent_dim, d)
         self.state_pos = nn.Parameter(torch.randn(2, d) * 0.02)  # ACT's additional_pos_embed for [z, proprio]
         n_tok_groups = sum(not g["pooled"] for g in self.groups)
         self.group_embed = nn.Parameter(torch.zeros(n_tok_groups, d))  # tells apart groups with equal sine grids
         self.modalities = [m for m in MODALITY_ORDER if m == "p" or any(
             g["modality"] == m and not g["pooled"] for g in self.groups)]
-        kind = {"none": "detr", "mot": "mot", "concat": "concat", "cross_attn": "cross_attn"}[cfg.fusion]
-        self.encoder = FusionEncoder(kind, cfg.enc_layers, d, cfg.heads, cfg.ffn, cfg.dropout, len(self.modalities))
+        self.encoder = self.make_encoder(cfg, len(self.modalities))
         # CVAE encoder over [CLS, proprio, a_1..a_K]
         self.vae_cls = nn.Parameter(torch.randn(1, 1, d) * 0.02)
         self.vae_proprio = nn.Linear(p, d)
         self.vae_action = nn.Linear(cfg.action_dim, d)
-        self.vae_encoder = FusionEncoder("detr", cfg.vae_enc_layers, d, cfg.heads, cfg.ffn, cfg.dropout)
+        self.vae_encoder = detr_encoder(cfg.vae_enc_layers, d, cfg.heads, cfg.ffn, cfg.dropout)
         self.vae_out = nn.Linear(d, 2 * cfg.latent_dim)
         self.register_buffer("vae_pos", sine_pos_1d(cfg.chunk_size + 2, d)[None], persistent=False)
         self.decoder = nn.ModuleList(DecoderLayer(d, cfg.heads, cfg.ffn, cfg.dropout) for _ in range(cfg.dec_layers))
@@ -155,39 +145,38 @@ class ACTPolicy(ChunkPolicy, Policy):
         # raw tactile images enter as differences from their reference frame (tactile_ref="first")
         self.ref_keys = sorted({k for g in self.groups if g["keys"][0][0] == "tactile" for k in g["keys"]}
                                if cfg.tactile_ref == "first" else [])
-        self.config = {**cfg.to_dict(), "options": {}, "train": dict(train or {}), "task": task,
-                       "obs_keys": obs_keys, "ref_keys": [key_str(k) for k in self.ref_keys],
-                       "obs_shapes": dict(obs_shapes or {}),
-                       "action_offset": 0, "obs_horizon": 1,
-                       "modalities": self.modalities, "token_groups": [g["name"] for g in self.groups]}
+        self.config = self.config_layout(
+            cfg, train, obs_shapes, task, obs_keys, cfg.chunk_size, executor=cfg.executor,
+            n_action_steps=cfg.n_action_steps, ensemble_coeff=cfg.ensemble_coeff,
+            ref_keys=[key_str(k) for k in self.ref_keys], modalities=self.modalities,
+            token_groups=[g["name"] for g in self.groups])
 
-    # ---- construction (the convention the training loop and load_policy use) -----------------
-    @classmethod
-    def from_dataset(cls, name: str, preset: str, info: dict, options: dict | None = None) -> "ACTPolicy":
-        from vitacbullet.training.presets import TRAIN_PRESETS
+    # ---- what ViTacMotor changes (algorithms/vitacmotor/modeling_vitacmotor.py) ----------------
+    def token_groups(self, cfg: ACTConfig) -> list[dict]:
+        """Modality groups in token order after [z, proprio]: the cameras, then the baseline's tactile input."""
+        g = [camera_group(cfg)]
+        if cfg.policy in ("act_t", "tactile_act") and not cfg.pads:
+            raise VitacError(f"{cfg.policy} needs ('tactile', pad) images; the dataset has none")
+        if cfg.pads and cfg.policy == "act_t":
+            g.append(dict(name="tactile", modality="T", kind="rgb", backbone="vision",
+                          keys=[("tactile", p) for p in cfg.pads], pooled=True))
+        elif cfg.pads and cfg.policy == "tactile_act":
+            g.append(repr_groups(cfg)["raw"])
+        elif cfg.pads and cfg.tactile_repr != "none":
+            g.append(repr_groups(cfg)[cfg.tactile_repr])
+        return g
 
-        cfg, train_over = make_act_config(name, preset, info, options or {})
-        train = {**TRAIN_PRESETS[preset], **train_over}
-        pol = cls(cfg, train, task=info.get("task"))
-        missing = [k for k in pol.config["obs_keys"] if k not in info["shapes"]]
-        if missing:
-            hint = " (record the dataset with --flows)" if any(k.startswith("flow/") for k in missing) else ""
-            from vitacbullet.errors import VitacError
-            raise VitacError(f"{name} (tactile_repr={cfg.tactile_repr}) needs dataset entries "
-                             f"{', '.join(missing)} that the dataset lacks{hint}; re-record it or pick another option")
-        pol.config["obs_shapes"] = {k: info["shapes"][k] for k in pol.config["obs_keys"]}
-        pol.config["options"] = dict(options or {})
-        return pol
+    def make_state_proj(self, n_in: int, d: int) -> nn.Module:
+        """ACT's linear proprio token; ACT+T concatenates pooled tactile features into its input."""
+        return nn.Linear(n_in, d)
 
-    @classmethod
-    def from_config(cls, config: dict) -> "ACTPolicy":
-        from dataclasses import fields
-        names = {f.name for f in fields(ACTConfig)}
-        kw = {k: (tuple(v) if k.endswith("_hw") else v) for k, v in config.items() if k in names}
-        pol = cls(ACTConfig(**kw), config.get("train"), config.get("obs_shapes"), config.get("task"))
-        for k in ("options",):
-            pol.config[k] = config.get(k, {})
-        return pol
+    def make_encoder(self, cfg: ACTConfig, n_modalities: int) -> nn.Module:
+        """The transformer encoder over all tokens: ACT's DETR post-norm stack."""
+        return detr_encoder(cfg.enc_layers, cfg.hidden, cfg.heads, cfg.ffn, cfg.dropout)
+
+    def segments(self, segments: list, sizes: dict, total: int) -> list:
+        """The encoder's token segments, one per modality (what MoT routes by)."""
+        return segments
 
     @torch.no_grad()
     def fit_stats(self, td: TensorDict, max_frames: int = 2000) -> dict:
@@ -199,7 +188,7 @@ class ACTPolicy(ChunkPolicy, Policy):
         else:
             self.action_norm.fit(td["action"].clone())
         n = td.batch_size[0]
-        idx = torch.linspace(0, n - 1, min(n, max_frames)).round().long().unique()
+        idx = subsample(n, max_frames)
         for kind, buf in (("tmc", self.tmc_scale), ("flow", self.flow_scale)):
             keys = [k for g in self.groups if g["kind"] == kind for k in g["keys"]]
             if keys:
@@ -261,10 +250,7 @@ class ACTPolicy(ChunkPolicy, Policy):
         for m in self.modalities:
             segments.append((start, start + sizes[m]))
             start += sizes[m]
-        if self.cfg.fusion == "cross_attn":  # stream A = state + vision, stream B = tactile modalities
-            split = sizes["p"] + sizes.get("I", 0)
-            segments = [(0, split), (split, start)]
-        return x, pos, segments
+        return x, pos, self.segments(segments, sizes, start)
 
     def _encode_latent(self, prop_n, actions_n, is_pad):
         bsz = prop_n.shape[0]

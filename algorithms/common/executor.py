@@ -5,7 +5,7 @@
   prediction for t with weights exp(−coeff·i), i = 0 the OLDEST prediction (ACT, Zhao et al. 2023).
 
 Both keep per-row state; ``reset(env_ids)`` clears rows (None = all; ids or a boolean row mask). ``ChunkPolicy`` is the mixin
-giving any chunk-predicting policy ``act(td)``, ``reset()`` and ``check_obs_keys()`` on top of
+giving any chunk-predicting policy ``act(td)`` and ``reset()`` on top of
 ``predict_chunk(td) -> (B, K, A)`` (actions in env units).
 """
 from __future__ import annotations
@@ -15,8 +15,10 @@ import math
 import torch
 from tensordict import TensorDict
 
-from vitacbullet.algorithms.act.configuration_act import ENSEMBLE_COEFF
+from vitacbullet.data.dataset import first_frame_key, key_tuple
 from vitacbullet.errors import VitacError
+
+ENSEMBLE_COEFF = 0.01  # ACT's temporal-ensemble coefficient: nearly a plain mean over the stored chunks
 
 
 def _rows(env_ids) -> torch.Tensor:
@@ -119,8 +121,6 @@ class FirstFrames:
             self.have[_rows(env_ids)] = False
 
     def attach(self, obs: TensorDict) -> TensorDict:
-        from vitacbullet.data.dataset import first_frame_key
-
         b = obs.batch_size[0]
         if self.have is None or self.have.shape[0] != b:
             self.frames, self.have = obs.select(*self.keys).clone(), torch.ones(b, dtype=torch.bool)
@@ -134,7 +134,7 @@ class FirstFrames:
 
 
 class ChunkPolicy:
-    """Mixin: act/reset/check_obs_keys for a policy with ``config`` (obs_keys, obs_shapes, executor…)
+    """Mixin: act/reset for a policy with ``config`` (obs_keys, obs_shapes, executor…)
     and ``predict_chunk(td) -> (B, K, A)``. Keys in ``config["ref_keys"]`` also reach ``predict_chunk``
     with their reference frame (``FirstFrames``)."""
 
@@ -167,32 +167,9 @@ class ChunkPolicy:
         if self.first_frames is not None:
             self.first_frames.reset(env_ids)
 
-    def check_obs_keys(self, env_shapes) -> None:
-        """Raise a VitacError when the env lacks a key this policy reads, or gives it another shape.
-
-        ``env_shapes``: {key (tuple or "a/b"): shape} or a TensorDict/Composite spec of one (unbatched) step.
-        """
-        from vitacbullet.data.dataset import key_str
-
-        if hasattr(env_shapes, "keys") and not isinstance(env_shapes, dict):
-            env_shapes = {key_str(k): tuple(env_shapes[k].shape)
-                          for k in env_shapes.keys(include_nested=True, leaves_only=True)}
-        got = {key_str(k): tuple(v) for k, v in env_shapes.items()}
-        for k in self.config["obs_keys"]:
-            want = tuple(self.config["obs_shapes"][k])
-            if k not in got:
-                raise VitacError(f"the env has no observation {k!r}, which this {self.config['policy']} checkpoint "
-                                 f"reads (it has: {', '.join(sorted(got))}); make the env with the dataset's "
-                                 "sensors/cameras, or train on data that matches the env")
-            if tuple(got[k]) != want:
-                raise VitacError(f"observation {k!r} has shape {tuple(got[k])} in the env but {want} in the "
-                                 "training data; make the env with the dataset's resolutions (meta.json)")
-
     @torch.no_grad()
     def act(self, td: TensorDict) -> TensorDict:
         """Set ``td["action"]`` (B, A) (or (A,) for an unbatched td) from the executor."""
-        from vitacbullet.data.dataset import key_tuple
-
         keys = [key_tuple(k) for k in self.config["obs_keys"]]
         missing = [k for k in keys if k not in td.keys(include_nested=True)]
         if missing:

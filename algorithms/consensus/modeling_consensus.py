@@ -13,7 +13,9 @@ import dataclasses
 import torch
 from torch import nn
 
-from vitacbullet.algorithms.diffusion.configuration_diffusion import ConsensusConfig, DiffusionConfig
+from vitacbullet.algorithms.common.base import register_policy
+from vitacbullet.algorithms.consensus.configuration_consensus import ConsensusConfig
+from vitacbullet.algorithms.diffusion.configuration_diffusion import DiffusionConfig
 from vitacbullet.algorithms.diffusion.modeling_diffusion import DiffusionNet, DiffusionPolicy, DiffusionPolicyBase
 from vitacbullet.errors import VitacError
 
@@ -73,8 +75,8 @@ class ConsensusNet(nn.Module):
         return eps
 
 
+@register_policy("policy_consensus")
 class PolicyConsensus(DiffusionPolicyBase):
-    name = "policy_consensus"
     config_class = ConsensusConfig
 
     def build_model(self, cfg):
@@ -139,7 +141,8 @@ def _load_expert(e) -> DiffusionPolicy:
         return e
     if isinstance(e, DiffusionPolicyBase):
         raise VitacError(f"compose takes dp experts, got {e.name!r}")
-    from vitacbullet.training import checkpoint  # the training loop's checkpoint format
+    # the checkpoint format belongs to the training package, which imports the policies: cut on purpose
+    from vitacbullet.training import checkpoint
 
     policy = checkpoint.load_policy(e)
     if not isinstance(policy, DiffusionPolicy):

@@ -7,7 +7,7 @@
   image preprocessing, the diffusion loss, DDIM/DDPM sampling, EMA weights for inference, and the
   per-env action queue. ``DiffusionPolicy`` (``dp``) plugs one ``DiffusionNet`` into it.
 
-Plugs into algorithms/training.py (its docstring is the convention): ``from_dataset``/``from_config``,
+Follows the Policy contract (algorithms/common/base.py): ``from_dataset``/``from_config``,
 ``config`` (with ``obs_horizon`` = n_obs_steps, so training batches carry every observation key as
 (B, n_obs, ...), oldest first, repeat-padded at episode starts), ``fit_stats``, ``param_groups``
 (AdamW betas 0.95/0.999), ``on_step_end`` (EMA update). EMA weights are buffers (``ema.*``) inside
@@ -27,13 +27,13 @@ import torch.nn.functional as F
 from tensordict import TensorDict
 from torch import nn
 
-from vitacbullet.algorithms.common.base import Policy
-from vitacbullet.algorithms.diffusion.configuration_diffusion import ADAM_BETAS, DiffusionConfig, make_config
+from vitacbullet.algorithms.common.base import Policy, register_policy, subsample
 from vitacbullet.algorithms.common.ema import EMA
 from vitacbullet.algorithms.common.encoders import ResNet18, SpatialSoftmax, resize
 from vitacbullet.algorithms.common.executor import ChunkPolicy, predict_rows
 from vitacbullet.algorithms.common.normalize import Normalizer
 from vitacbullet.algorithms.common.schedulers import NoiseSchedule
+from vitacbullet.algorithms.diffusion.configuration_diffusion import ADAM_BETAS, DiffusionConfig
 from vitacbullet.algorithms.diffusion.unet1d import ConditionalUnet1D
 from vitacbullet.data.dataset import key_str
 from vitacbullet.errors import VitacError
@@ -156,33 +156,13 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         self._hist = None  # per-env observation history (TensorDict (B, n_obs)) and fill count
         self._hist_count = None
         self.seed(cfg.seed)
-        self.config = {"policy": self.name, "preset": cfg.preset, "options": {}, "model": cfg.to_dict(),
-                       "train": dict(train or {}), "task": task, "obs_keys": [key_str(k) for k in self.model.keys],
-                       "obs_shapes": dict(obs_shapes or {}), "chunk_size": cfg.horizon, "action_offset": 0,
-                       "obs_horizon": cfg.n_obs_steps, "executor": "queue", "n_action_steps": cfg.n_action_steps}
+        self.config = self.config_layout(cfg, train, obs_shapes, task, [key_str(k) for k in self.model.keys],
+                                         cfg.horizon, obs_horizon=cfg.n_obs_steps, executor="queue",
+                                         n_action_steps=cfg.n_action_steps)
 
-    # ---- construction (the convention of algorithms/training.py and checkpoint.load_policy) ----
-    def build_model(self, cfg) -> nn.Module:  # pragma: no cover - interface
+    def build_model(self, cfg) -> nn.Module:
+        """The denoiser: ``encode(obs) -> cond``, ``denoise(x_t, t, cond) -> ε`` and its input ``keys``."""
         raise NotImplementedError
-
-    @classmethod
-    def from_dataset(cls, name: str, preset: str, info: dict, options: dict | None = None):
-        cfg, train = make_config(cls.config_class, name, preset, info, options or {})
-        pol = cls(cfg, train, task=info.get("task"))
-        missing = [k for k in pol.config["obs_keys"] if k not in info["shapes"]]
-        if missing:
-            hint = " (record the dataset with --flows)" if any(k.startswith("flow/") for k in missing) else ""
-            raise VitacError(f"{name} (tactile_repr={cfg.tactile_repr}) needs dataset entries {', '.join(missing)} "
-                             f"that the dataset lacks{hint}; re-record it or pick another option")
-        pol.config["obs_shapes"] = {k: list(info["shapes"][k]) for k in pol.config["obs_keys"]}
-        pol.config["options"] = dict(options or {})
-        return pol
-
-    @classmethod
-    def from_config(cls, config: dict):
-        pol = cls(config["model"], config.get("train"), config.get("obs_shapes"), config.get("task"))
-        pol.config["options"] = config.get("options", {})
-        return pol
 
     @property
     def input_keys(self) -> list:
@@ -201,7 +181,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         pn = self.proprio_norm
         pn.scale[pn.scale <= pn.eps] = 1.0
         n = td.batch_size[0]
-        sub = torch.linspace(0, n - 1, min(n, max_frames)).round().long().unique()
+        sub = subsample(n, max_frames)
         for kind, buf in (("tmc", self.tmc_scale), ("flow", self.flow_scale)):
             keys = [k for k in self.input_keys if isinstance(k, tuple) and k[0] == kind]
             if keys:
@@ -458,10 +438,9 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         return td
 
 
+@register_policy("dp")
 class DiffusionPolicy(DiffusionPolicyBase):
     """``dp``: one conditional U-Net denoiser over cameras (+ optional tactile) and proprio."""
-
-    name = "dp"
 
     def build_model(self, cfg):
         return DiffusionNet(cfg)

@@ -13,35 +13,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vitacbullet.algorithms.common.transformer import DenseLayer, LayerStack, ffn_block, identity, residual
 
-def _ffn(d: int, ffn: int, dropout: float) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), nn.Dropout(dropout), nn.Linear(ffn, d))
-
-
-def _identity(x):
-    return x
-
-
-def _residual(x, branch, norm, drop, form: str):
-    return x + norm(drop(branch)) if form == "paper" else norm(x + drop(branch))
-
-
-class DenseLayer(nn.Module):
-    """One transformer encoder layer with shared weights for all tokens (nn.MultiheadAttention)."""
-
-    def __init__(self, d: int, heads: int, ffn: int, dropout: float, form: str = "paper"):
-        super().__init__()
-        self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
-        self.ffn = _ffn(d, ffn, dropout)
-        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
-        self.drop1, self.drop2 = nn.Dropout(dropout), nn.Dropout(dropout)
-        self.form = form
-
-    def forward(self, x, pos, segments=None, key_padding_mask=None):
-        qk = x + pos
-        a = self.attn(qk, qk, x, key_padding_mask=key_padding_mask, need_weights=False)[0]
-        h = _residual(x, a, self.norm1, self.drop1, self.form)
-        return _residual(h, self.ffn(h), self.norm2, self.drop2, self.form)
+__all__ = ["CrossAttentionLayer", "DenseLayer", "FusionEncoder", "MoTLayer"]
 
 
 class MoTLayer(nn.Module):
@@ -56,7 +30,7 @@ class MoTLayer(nn.Module):
         m = range(n_modalities)
         self.in_proj = nn.ModuleList(nn.Linear(d, 3 * d) for _ in m)  # rows [W_Q; W_K; W_V]
         self.out_proj = nn.ModuleList(nn.Linear(d, d) for _ in m)
-        self.ffn = nn.ModuleList(_ffn(d, ffn, dropout) for _ in m)
+        self.ffn = nn.ModuleList(ffn_block(d, ffn, dropout) for _ in m)
         self.norm_attn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
         self.norm_ffn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
         self.drop = nn.Dropout(dropout)
@@ -84,11 +58,11 @@ class MoTLayer(nn.Module):
         # per-modality linear maps on slices; elementwise ops (dropout, ReLU) once on the whole sequence
         cat = lambda mods, t: torch.cat([m(t[:, a:b]) for m, (a, b) in zip(mods, segments)], 1)
         o = self.drop(cat(self.out_proj, att))
-        h = torch.cat([_residual(x[:, a:b], o[:, a:b], n, _identity, self.form)
+        h = torch.cat([residual(x[:, a:b], o[:, a:b], n, identity, self.form)
                        for n, (a, b) in zip(self.norm_attn, segments)], 1)
         f = self.ffn[0][2](F.relu(cat([f[0] for f in self.ffn], h)))
         f = self.drop(cat([f[3] for f in self.ffn], f))
-        return torch.cat([_residual(h[:, a:b], f[:, a:b], n, _identity, self.form)
+        return torch.cat([residual(h[:, a:b], f[:, a:b], n, identity, self.form)
                           for n, (a, b) in zip(self.norm_ffn, segments)], 1)
 
 
@@ -100,7 +74,7 @@ class CrossAttentionLayer(nn.Module):
         mk = lambda: nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
         self.self_attn = nn.ModuleList([mk(), mk()])
         self.cross_attn = nn.ModuleList([mk(), mk()])
-        self.ffn = nn.ModuleList([_ffn(d, ffn, dropout), _ffn(d, ffn, dropout)])
+        self.ffn = nn.ModuleList([ffn_block(d, ffn, dropout), ffn_block(d, ffn, dropout)])
         self.norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(6))
         self.drop = nn.Dropout(dropout)
         self.form = form
@@ -111,23 +85,21 @@ class CrossAttentionLayer(nn.Module):
         for i in range(2):
             q = xs[i] + ps[i]
             a = self.self_attn[i](q, q, xs[i], need_weights=False)[0]
-            xs[i] = _residual(xs[i], a, self.norms[3 * i], self.drop, self.form)
+            xs[i] = residual(xs[i], a, self.norms[3 * i], self.drop, self.form)
         ys = []
         for i in range(2):
             o = 1 - i
             a = self.cross_attn[i](xs[i] + ps[i], xs[o] + ps[o], xs[o], need_weights=False)[0]
-            h = _residual(xs[i], a, self.norms[3 * i + 1], self.drop, self.form)
-            ys.append(_residual(h, self.ffn[i](h), self.norms[3 * i + 2], self.drop, self.form))
+            h = residual(xs[i], a, self.norms[3 * i + 1], self.drop, self.form)
+            ys.append(residual(h, self.ffn[i](h), self.norms[3 * i + 2], self.drop, self.form))
         return torch.cat(ys, 1)
 
 
-class FusionEncoder(nn.Module):
+class FusionEncoder(LayerStack):
     """A stack of encoder layers of one kind: "detr" (dense, post-norm: ACT), "concat" (dense, paper form),
     "mot" (per-modality weights), "cross_attn" (two streams)."""
 
     def __init__(self, kind: str, layers: int, d: int, heads: int, ffn: int, dropout: float, n_modalities: int = 1):
-        super().__init__()
-        self.kind = kind
         if kind == "detr":
             mk = lambda: DenseLayer(d, heads, ffn, dropout, form="post_norm")
         elif kind == "concat":
@@ -138,18 +110,8 @@ class FusionEncoder(nn.Module):
             mk = lambda: CrossAttentionLayer(d, heads, ffn, dropout, form="paper")
         else:
             raise ValueError(f"unknown encoder kind {kind!r}")
-        self.layers = nn.ModuleList(mk() for _ in range(layers))
         # The paper form never normalizes the residual stream; a final LayerNorm (per modality for MoT,
         # per stream for cross-attention) bounds the memory the decoder attends to, as pre-norm
         # transformers do. Without it ViTacMotor plateaued on the overfit test (see README notes).
         n_final = {"detr": 0, "concat": 1, "mot": n_modalities, "cross_attn": 2}[kind]
-        self.final_norm = nn.ModuleList(nn.LayerNorm(d) for _ in range(n_final))
-
-    def forward(self, x, pos, segments=None, key_padding_mask=None):
-        for layer in self.layers:
-            x = layer(x, pos, segments, key_padding_mask)
-        if len(self.final_norm) == 1:
-            return self.final_norm[0](x)
-        if len(self.final_norm) > 1:
-            x = torch.cat([n(x[:, a:b]) for n, (a, b) in zip(self.final_norm, segments)], 1)
-        return x
+        super().__init__(kind, mk, layers, d, n_final)

@@ -26,7 +26,7 @@ sharpening: 0 is the hole's x, 1 its y, in metres).
 
 A probe that scores like the mean has only said something if it fitted its training frames: from
 scratch this CNN can sit on a plateau where it predicts the mean for many epochs before the loss falls
-(session 17 found the ``--angle`` probe on the lightbulb's first frames at the training loss of the mean
+(the results log's entry 17 found the ``--angle`` probe on the lightbulb's first frames at the training loss of the mean
 after 26 epochs, where the same frames probed without ``--angle`` fit to 0.0002). So the
 result carries ``train_loss``, the last epoch's mean squared error on the training frames in units of
 the target's variance (1.0 is the mean's), and ``fitted`` (below 0.9); an unfitted probe is reported
@@ -62,16 +62,16 @@ class ProbeCNN(nn.Module):
 
 
 class PolicyEncoderProbe(nn.Module):
-    """The ACT family's ``cpu``-preset camera encoder (``MODEL_PRESETS["cpu"]``, GroupNorm): one ResNet-18 for all
+    """The ACT family's ``cpu``-preset camera encoder (``ACT_PRESETS["cpu"]``, GroupNorm): one ResNet-18 for all
     views, a 1×1 projection to the transformer's width; the tokens of every view, flattened, feed the
     same head as ``ProbeCNN``'s."""
 
     def __init__(self, in_ch: int, hw: tuple[int, int], out: int):
         super().__init__()
-        from vitacbullet.algorithms.act.configuration_act import MODEL_PRESETS, ACTConfig
+        from vitacbullet.algorithms.act.configuration_act import ACT_PRESETS, ACTConfig
         from vitacbullet.algorithms.common.encoders import ResNet18
 
-        cpu = MODEL_PRESETS["cpu"]
+        cpu = ACT_PRESETS["cpu"]["model"]
         self.views = in_ch // 3
         self.backbone = ResNet18(3, cpu["resnet_width"], ACTConfig.backbone_norm)
         self.proj = nn.Conv2d(self.backbone.out_channels, cpu["hidden"], 1)

@@ -17,20 +17,23 @@ import platform
 import shutil
 from pathlib import Path
 
+import tensordict
 import torch
+import torchrl
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 
+import vitacbullet
+from vitacbullet.algorithms.common.base import policy_class
 from vitacbullet.errors import VitacError
 from vitacbullet.io import read_json, write_json_atomic
 
-FORMAT_VERSION = 1
+# 2: one config.json layout for every policy family (the architecture under "model")
+FORMAT_VERSION = 2
 FILES = ("model.safetensors", "config.json", "train_state.pt")
 
 
 def versions() -> dict:
-    import tensordict
-    import torchrl
-
-    import vitacbullet
     return {"vitacbullet": vitacbullet.__version__, "torch": torch.__version__, "torchrl": torchrl.__version__,
             "tensordict": tensordict.__version__, "python": platform.python_version()}
 
@@ -42,8 +45,6 @@ def _state_dict(policy) -> dict:
 
 def save_checkpoint(run_dir, policy, step: int, train_state: dict | None = None, keep_last: int = 2) -> Path:
     """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest.json`` to it."""
-    from safetensors.torch import save_file
-
     root = Path(run_dir) / "checkpoints"
     root.mkdir(parents=True, exist_ok=True)
     name = f"step_{step:08d}"
@@ -102,17 +103,19 @@ def resolve_checkpoint(path) -> Path:
 
 
 def read_config(ckpt_dir) -> dict:
-    cfg = read_json(Path(ckpt_dir) / "config.json", what="checkpoint config")
+    f = Path(ckpt_dir) / "config.json"
+    cfg = read_json(f, what="checkpoint config")
     if not isinstance(cfg, dict) or "policy" not in cfg:
-        raise VitacError(f"checkpoint config {Path(ckpt_dir) / 'config.json'} has no 'policy' entry; "
-                         "it is not a vitacbullet checkpoint")
+        raise VitacError(f"checkpoint config {f} has no 'policy' entry; it is not a vitacbullet checkpoint")
+    info = cfg.get("checkpoint")
+    version = info.get("format_version") if isinstance(info, dict) else None
+    if version != FORMAT_VERSION:
+        raise VitacError(f"checkpoint {ckpt_dir} has format version {version}, this vitacbullet reads version "
+                         f"{FORMAT_VERSION}; train it again with this version")
     return cfg
 
 
 def load_weights(ckpt_dir) -> dict:
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
     f = Path(ckpt_dir) / "model.safetensors"
     if not f.exists():
         raise VitacError(f"checkpoint weights {f} are missing; the checkpoint is incomplete, retrain or resume")
@@ -125,8 +128,6 @@ def load_weights(ckpt_dir) -> dict:
 
 def load_policy(path, device: str = "cpu"):
     """Rebuild the policy from config.json and load model.safetensors (strict)."""
-    from vitacbullet.algorithms.common.registry import policy_class
-
     ckpt = resolve_checkpoint(path)
     config = read_config(ckpt)
     weights = load_weights(ckpt)

@@ -1,32 +1,14 @@
 """The one training loop for every policy (ACT family, Diffusion Policy, Policy Consensus).
 
-Policy convention (what this loop and ``checkpoint.load_policy`` call; a policy is an ``nn.Module``):
-
-- ``Cls.from_dataset(name, preset, info, options) -> policy``  (classmethod). ``info`` is
-  ``vitacbullet.data.dataset.dataset_info(td, meta)``: {"task", "shapes": {"pixels/third": [H,W,3], ...},
-  "proprio_dim", "action_dim", ...}. ``options`` is a dict of user options (e.g. fusion, tactile_repr,
-  any preset override); unknown ones -> VitacError.
-- ``Cls.from_config(config) -> policy``  (classmethod): the same architecture, untrained; the loader then
-  loads ``model.safetensors`` strictly (normalization statistics are buffers, so they come back too).
-- ``policy.config``: a JSON-serializable dict, written as config.json. Required entries:
-  ``policy`` (name), ``preset``, ``options``, ``obs_keys`` (list of "a/b" key strings the policy reads),
-  ``obs_shapes`` ({key: per-frame shape}), ``chunk_size`` (K future actions per training sample),
-  ``train`` (the training hyperparameters, see algorithms/presets.py TRAIN_PRESETS: lr, weight_decay,
-  batch_size, steps, warmup_steps, grad_clip, save_every, val_every, log_every, val_batches, keep_last).
-  Optional: ``action_offset`` (chunk starts at t + offset; e.g. −(n_obs−1) for DP), ``obs_horizon``
-  (observation keys arrive with a time dim (B, T_o, ...), oldest first, repeat-padded at episode starts).
-- ``policy.fit_stats(train_td) -> summary dict``: normalization statistics from the TRAINING split only
-  (store them as buffers); called once before the first step (not on resume).
-- ``policy.loss(batch) -> TensorDict`` of scalars; entries named ``loss_*`` are summed and optimized, the
-  others are logged. ``batch`` holds the obs keys (uint8 HWC pixels/tactile, float tmc/proprio),
-  ``action`` (B, A), ``action_chunk`` (B, K, A) and ``action_is_pad`` (B, K) (True = beyond the episode end).
-- optional ``policy.param_groups() -> list`` for the optimizer (default: all parameters, one group).
-- optional ``policy.on_step_end(step)`` after every optimizer step (e.g. an EMA update).
-- ``policy.act(td)``, ``policy.reset(env_ids)``, ``policy.check_obs_keys(shapes)``: see algorithms/executor.py
-  (``ChunkPolicy`` mixin gives all three on top of ``predict_chunk(obs_td) -> (B, K, A)`` in env units).
+It trains any registered policy through the ``Policy`` contract (algorithms/common/base.py):
+``Cls.from_dataset`` (a new run) or ``Cls.from_config`` + the saved weights (``--resume``), then
+``fit_stats`` once on the TRAINING split, ``loss`` (its ``loss_*`` entries summed), ``param_groups``
+for AdamW and ``on_step_end`` after every step. ``policy.config["train"]`` holds the hyperparameters
+(the loop's TRAIN_PRESETS, the family's preset entries, then the user's options); batches come from the
+``ChunkSampler`` with the config's ``chunk_size``, ``action_offset`` and ``obs_horizon``.
 
 Run directory (``--out``): ``checkpoints/step_<N>/{model.safetensors, config.json, train_state.pt}`` and
-``checkpoints/latest.json`` (see algorithms/checkpoint.py; ``load_policy(out)`` follows latest.json),
+``checkpoints/latest.json`` (see vitacbullet/training/checkpoint.py; ``load_policy(out)`` follows latest.json),
 ``logs/scalars/{train,val}/*.csv`` (torchrl CSVLogger; tensorboard too when installed), ``train_summary.json``.
 config.json = ``policy.config`` + {"checkpoint": {step, format_version, versions}} and, set by this loop,
 ``data`` (path, episodes, train/val frames) and ``seed``; ``fit_stats``'s summary goes in ``normalization``.
@@ -44,9 +26,16 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from vitacbullet.training import checkpoint as ckpt
+from torchrl.record import CSVLogger
+from tqdm import tqdm
+
+from vitacbullet.algorithms.common.base import policy_class
+from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, fixed_batches, load_dataset, split_by_episode
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.io import holds_dir
+from vitacbullet.io import holds_dir, read_json, write_json_atomic
+from vitacbullet.training import checkpoint as ckpt
+from vitacbullet.training.presets import PRESETS
+from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision
 
 
@@ -68,8 +57,6 @@ def _sum_losses(out: TensorDict) -> torch.Tensor:
 
 @torch.no_grad()
 def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) -> dict:
-    from vitacbullet.data.dataset import fixed_batches
-
     was = policy.training
     policy.eval()
     sums, n = {}, 0
@@ -95,14 +82,6 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     ``stop_after``: stop (with a checkpoint) after this many total steps, as if the job were killed
     there; a later ``resume=True`` call finishes the run (used by the bit-exact resume test).
     """
-    from tqdm import tqdm
-
-    from vitacbullet.training.presets import PRESETS
-    from vitacbullet.algorithms.common.registry import policy_class
-    from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, dataset_info, load_dataset,
-                                          split_by_episode)
-    from vitacbullet.io import read_json, write_json_atomic
-
     check_choice("preset", preset, PRESETS)
     out = Path(out)
     options = dict(options or {})
@@ -112,6 +91,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         raise VitacError(f"--resume: {out} holds no checkpoint to resume; drop --resume to start a new run")
     td, meta = load_dataset(data)
     check_task_revision(meta.get("task"), meta.get("task_revision", 1), f"dataset {data}", "record the demos again")
+    check_sensor_revision(meta.get("sensor_revision"), f"dataset {data}", "record the demos again")
     info = dataset_info(td, meta)
     train_td, val_td = split_by_episode(td, val_fraction)
 
@@ -134,7 +114,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
                                 "train_frames": train_td.batch_size[0],
                                 "val_frames": 0 if val_td is None else val_td.batch_size[0],
                                 "resolutions": meta.get("resolutions"),  # evaluation makes its env with these
-                                "task_revision": meta.get("task_revision", 1)}
+                                "task_revision": meta.get("task_revision", 1),
+                                "sensor_revision": meta.get("sensor_revision")}  # None: not recorded
         model.config["seed"] = seed
         model.fit_stats(train_td)
         state = None
@@ -145,8 +126,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     spec = BatchSpec.from_config(model.config)
     gen = torch.Generator().manual_seed(seed + 1)
     sampler = ChunkSampler(train_td, spec, int(hp["batch_size"]), gen)
-    params = model.param_groups() if hasattr(model, "param_groups") else model.parameters()
-    opt = torch.optim.AdamW(params, lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
+    opt = torch.optim.AdamW(model.param_groups(), lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(int(hp["warmup_steps"]), total))
     start = 0
     if state is not None:
@@ -179,7 +159,6 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     end = total if stop_after is None else min(total, int(stop_after))
     bar = tqdm(range(start, end), initial=start, total=end, desc=f"train {policy}", disable=not progress,
                dynamic_ncols=True, position=position)
-    hook = getattr(model, "on_step_end", None)
     model.train()
     last, t0, val = {}, time.perf_counter(), None
     for step in bar:
@@ -196,8 +175,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         gnorm = torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
         opt.step()
         sched.step()
-        if hook is not None:
-            hook(step + 1)
+        model.on_step_end(step + 1)
         done = step + 1
         if done % int(hp["log_every"]) == 0 or done == end:
             last = {k: float(v.detach()) for k, v in out_td.items()}
@@ -228,8 +206,6 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
 
 
 def _make_logger(out: Path):
-    from torchrl.record import CSVLogger
-
     try:  # tensorboard if installed, else CSV (always available)
         import tensorboard  # noqa: F401
         from torchrl.record import TensorboardLogger
