@@ -1,41 +1,18 @@
 """Lightbulb insertion (paper §4.1, sparse sensor): pick a USB-type bulb out of its stand, turn it to the
 socket's orientation, and push its keyed plug into the socket until the contacts engage; it then lights.
 
-The plug is a flat box (12 x 4.5 mm) with a key on one side; the socket's slot has the matching notch,
-so the plug goes in at one yaw only, within about +-5 degrees, and with 0.5 mm of side clearance.
-Pushed at a wrong yaw or off the slot, the plug rests on the socket's top: the force rises and nothing
-moves ("jammed" if it is held above F_JAM for JAM_STEPS). Fully in and pushed with at least F_CLICK for
-CLICK_STEPS, the contacts engage and the bulb lights (its colour turns bright yellow: the cameras see it).
-
-What vision gives, roughly: the turn to make. The socket and the bulb each start within YAW_RANGE of
-a nominal yaw, and each shows its key side by a stripe (dark on the bulb's top, seen by the wrist
-camera as it comes down to grasp; pale on the socket's top, beside the bulb as it hovers), large enough
-for the `cpu` preset's 64 px cameras. What vision lacks, and touch gives: the bulb body is round and
-the plug under it is hidden by the fingers and the bulb, so whether a 5-degree fit was met shows
-only as the force (the gel's normal and shear) rising with or without progress. The expert reads the
-in-hand yaw with a few degrees of error (a visual estimate) and, when the force rises without
-progress, searches in yaw and position. It grasps at the nominal yaw and turns only after the lift, so
-that nothing before the turn (the wrist angle, the wrist view's own rotation) tells its size.
-
-Session 12 (README) found the first version, with both yaws drawn over the full circle and one-pixel
-cues (a 4 x 6 mm mark, a dark slot in a dark square block), unlearnable: no policy turned the bulb by
-what an episode needed. Session 13 found the second version's expert deciding the whole turn at the
-first step (grasping at half of it), which left too few distinct frames to learn that decision from.
-Revision 3 (the turn after the lift) was no better: no policy aligned, and a probe trained on the frames
-before the turn did not even fit its training frames at 64 px (session 17), the cues being a few pixels
-in the third view and out of the wrist camera's sight until the bulb was over the socket. Revision 4
-(session 17) makes the cue one a from-scratch CNN can learn (the same probe fits it and reads the
-turn): the bulb waits in its holder at the nominal yaw (within BULB_YAW_RANGE), so the turn to make is
-the socket's yaw alone; the socket shows it by a long pale tongue on the table on its key side
-(TONGUE), and the expert carries the bulb over the socket first and turns there, where the wrist
-camera sees the tongue's angle turn with it until it points ahead.
+Why the cues look as they do (revision 4): the cue to the turn is one a from-scratch CNN can learn (a
+probe trained on the frames before the turn fits it and reads the turn). The bulb waits in its holder at
+the nominal yaw, so the turn to make is the socket's yaw alone; the socket shows it by a long pale tongue
+on the table on its key side (TONGUE), and the expert carries the bulb over the socket first and turns
+there, where the wrist camera sees the tongue's angle turn with it until it points ahead.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from vitacbullet.schema import ARM_DOF
-from vitacbullet.tasks.base import Task
+from vitacbullet.tasks.base import Task, register_task
 from vitacbullet.tasks.expert_utils import TiltMover, spiral_offsets, upright_offset
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, pad_contacts, plate_with_keyed_slot,
                                            yaw_quat)
@@ -76,23 +53,54 @@ TONGUE = (0.006, 0.03, 0.0005)
 TONGUE_RGBA = (0.95, 0.85, 0.3, 1.0)
 HOVER_TURN = 0.035  # the expert's turn rate over the socket (rad per control step)
 # how far the expert's first turn is off in its off-fit demos (degrees, either sign): the range of the yaw
-# errors the policies' plugs met the socket with when they jammed (5-30 degrees in 26 of 32 jams, session 18)
+# errors the policies' plugs met the socket with when they jammed (5-30 degrees in 26 of 32 jams, measured
+# on revision 4 before commit b88f9d8)
 OFF_FIT_DEG = (6.0, 25.0)
 KEY_RGBA = (0.12, 0.1, 0.1, 1.0)  # the key stripe on the (pale) bulb's top: dark
 SOCKET_KEY_RGBA = (0.92, 0.92, 0.88, 1.0)  # the key stripe on the (dark) socket's top: pale
 
 
+@register_task(env_id="vitacbullet/LightbulbInsertion-v0", default_demos=60,
+               stage_labels={"align_with_socket": "Align with Socket", "insert_light_on": "Insert & Light on",
+                             "whole_task": "Whole Task"})
 class LightbulbInsertion(Task):
+    """**Description**: pick the bulb out of its stand, turn it to the socket's yaw and push its keyed plug
+    into the socket until the contacts engage and the bulb lights. The plug is a flat box (12 x 4.5 mm)
+    with a key on one side; the socket's slot has the matching notch, so the plug goes in at one yaw only,
+    within about ±ALIGN_YAW_DEG (5°), and with 0.5 mm of side clearance. What vision gives, roughly: the
+    turn to make. The socket and the bulb each show their key side by a stripe (dark on the bulb's top,
+    seen by the wrist camera as it comes down to grasp; pale on the socket's top, beside the bulb as it
+    hovers), and the socket by its tongue, large enough for the `cpu` preset's 64 px cameras. What vision
+    lacks, and touch gives: the bulb body is round and the plug under it is hidden by the fingers and the
+    bulb, so whether the fit was met shows only as the force (the gel's normal and shear) rising with or
+    without progress. The expert reads the in-hand yaw with a few degrees of error (a visual estimate)
+    and, when the force rises without progress, searches in yaw and position. It grasps at the nominal
+    yaw and turns only after the lift, so that nothing before the turn (the wrist angle, the wrist view's
+    own rotation) tells its size.
+
+    **Randomizations**:
+    - the socket's position (±20 mm) and yaw (±YAW_RANGE, 45°);
+    - the stand's position (±15 mm) and the bulb's yaw in it (±BULB_YAW_RANGE, 3°);
+    - variation "object": the bulb's radius, height and colour.
+
+    **Success**: the bulb lit, released and seated, with no failure ("whole_task"). Stages, in order:
+    "align_with_socket" (the plug's tip over the slot, upright, at the socket's top, its yaw within
+    ALIGN_YAW_DEG of the slot's), "insert_light_on" (fully in and pushed with at least F_CLICK for
+    CLICK_STEPS control steps: the contacts engage and the bulb turns bright yellow, which the cameras
+    see). Failures: "jammed" (pushed above F_JAM for JAM_STEPS control steps with the plug not in: at a
+    wrong yaw or off the slot it rests on the socket's top and nothing moves), "dropped bulb" (let go
+    off the socket and the stand, on the table or tipped over).
+    """
+
     name = "lightbulb_insertion"
     sensor = "sparse"
     stages = ("align_with_socket", "insert_light_on", "whole_task")
     failures = ("jammed", "dropped bulb")
     max_steps = 400
-    # 2: yaws within YAW_RANGE, key stripes on bulb and socket (session 12)
-    # 3: the expert grasps at the nominal yaw and makes the whole turn after the lift (session 13)
-    # 4: the bulb at the nominal yaw, the socket's tongue, the turn made over the socket (session 17)
+    # 4: the bulb at the nominal yaw, the socket's tongue, the turn made over the socket (docs/results_log.md
+    # holds revisions 1-3)
     revision = 4
-    # demos, not the scene: the revision stays (session 19); off_fit_dart is a switch (0 or 1)
+    # these change the demos, not the scene, so the revision stays; off_fit_dart is a switch (0 or 1)
     expert_options = {"off_fit_share": (0.0, 1.0), "off_fit_dart": (0, 1)}
 
     def load(self, rig) -> None:
@@ -253,7 +261,7 @@ class LightbulbInsertion(Task):
     def expert(self, rng, off_fit_share: float = 0.0, off_fit_dart: float = 0):
         """The demonstrator. ``off_fit_share``: the share of episodes (drawn per episode) in which its first
         turn misses the socket's yaw by OFF_FIT_DEG, so that the plug meets the socket off the fit and the
-        demo shows the recovery (back off, turn, retry) that the policies' jams need (session 19). Without
+        demo shows the recovery (back off, turn, retry) that the policies' jams need. Without
         ``off_fit_dart`` the expert misjudges the turn, so its labels carry the wrong turn too; with
         ``off_fit_dart=1`` (DART-style) it judges right and only the executed wrist is off: the labels keep
         the right turn while the states are those of a missed one. At 0 (the default) the expert and its
@@ -309,10 +317,9 @@ class _BulbExpert:
 
     def _plan(self):
         t, m, rng = self.t, self.mover, self.rng
-        # Revision 2 grasped at -turn/2, so the whole turn was decided at step 0 and from then on the
-        # wrist angle (proprio) and the wrist view's own rotation gave the rest of it away: policies
-        # learned to continue the turn but could not learn to start it from 48 first frames (session 13,
-        # README). Grasping at the nominal yaw keeps the decision visual until the turn after the lift.
+        # Grasping at the nominal yaw keeps the decision visual until the turn after the lift: a grasp at
+        # part of the turn would decide it at step 0 and let the wrist angle (proprio) and the wrist
+        # view's rotation give the rest away, leaving too few frames to learn the start of the turn from.
         yaw = rng.normal(0, 0.1)
         bpos = np.array(t.rig.c.getBasePositionAndOrientation(t.bulb)[0])
         grasp = bpos + np.array([0, 0, rng.uniform(-0.004, 0.006)])
@@ -321,7 +328,7 @@ class _BulbExpert:
         yield from m.hold(grasp, yaw, 0.0, steps=10)
         yield from m.glide(grasp + np.array([0, 0, 0.07]), yaw, 0.0, speed=0.15 * self.speed)
         # over the socket at the grasp yaw, then turn there so that the (estimated) bulb yaw matches the
-        # socket's: revision 3 turned on the way, before the wrist camera could see the socket (session 17)
+        # socket's: only there does the wrist camera see the socket's tongue
         self.socket = np.array([*t.socket_xy, SOCKET_TOP])
         hover = self.socket + np.array([0, 0, 0.012])
         self.yaw = yaw

@@ -1,43 +1,18 @@
 """Pencil sharpening (paper §4.1, sparse sensor): push the pencil held in the hand into a sharpener and
 hold it there until it is sharpened, then put it into a pencil holder.
 
-Each episode starts with the pencil upright in the closed hand, its tip 15–30 mm above the sharpener's
-top and within ``START_SPREAD`` of the block's centre (so up to ~9 mm off the hole), at a random yaw and
-grip height (revision 3; see below).
-
-The sharpener's hole sits a few millimetres off the block's centre (a random offset per episode) under a
-chamfered entrance (``FUNNEL``) and is 1.2 mm wider than the pencil on each side. The blade at the hole's
-bottom is a compliant contact whose height varies per episode by up to ``BLADE_SPREAD``, hidden inside
-the hole. The block sits on a sideways spring mount (``MOUNT_K``, with stops at ``MOUNT_TRAVEL``), so a
-hand that is off the hole pushes the sharpener aside instead of snapping the lead at once. Sharpening
-progresses only while the pencil presses the blade with between F_SHARP and F_SHARP_MAX (harder jams
-the blade) and pushes the walls sideways with less than F_WALL: then it advances by 1/SHARP_STEPS per
-control step, and the tip darkens from wood to graphite. Pushing far too hard (blade above F_BREAK, or
-the walls above F_WALL_BREAK, as at the mount's stops) breaks the lead: failure "pencil broken".
-
-What vision lacks, and touch gives: once the tip is in the hole, how hard it presses the blade (whose
-height the cameras cannot see) and whether it pushes against a wall (the shear the pads feel) are
-invisible. The expert finds the hole with a spiral search when the tip lands on the block's top (force
-without progress), regulates the blade force, and moves sideways along the walls' push until it fades.
-
-Revision 2 (session 15): revision 1's walls were rigid and fixed, its blade at one height, its hole
-without a chamfer; its force-feedback expert failed at 2 mrad of joint noise (README, session 14), so
-success was decided by precision. Now (``python -m vitacbullet.diagnostics.expert_tolerance``) the expert
-succeeds at 4 and 6 mrad while the touch-blind expert (``--blind``), pressing to where the blade
-usually is, fails on most blades.
-
-Revision 3 (session 20): the episode starts with the pencil in the hand above the sharpener, as the
-paper's task statement reads ("insert a pencil into a sharpener ... then place it into a holder"; its
-Table 1 scores no grasp). On revision 2 every method lost most episodes before the tip reached the
-blade: at the grasp out of the start cup and in the ~30 steps of the approach, whose aim the policies
-did not learn from 40 demos (README, session 16), so touch rarely got to decide. The sharpener, its
-hole, blade, mount, force window and the holder are unchanged.
+Why these numbers (``python -m vitacbullet.diagnostics.expert_tolerance``): with the compliant, randomly
+placed blade, the chamfered hole and the sprung walls, the force-feedback expert succeeds at 4 and 6 mrad
+of joint noise while the touch-blind expert (``--blind``), pressing to where the blade usually is, fails
+on most blades. The episode starts with the pencil in the hand (revision 3), as the paper's task
+statement reads ("insert a pencil into a sharpener ... then place it into a holder"; its Table 1 scores
+no grasp), so that the episodes are decided at the blade, where touch matters.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from vitacbullet.tasks.base import Task
+from vitacbullet.tasks.base import Task, register_task
 from vitacbullet.tasks.expert_utils import TiltMover, down_quat, spiral_offsets, upright_offset
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, funnel, pad_contacts,
                                            plate_with_hole, segment_in_frame, spring_mount, sprung_body, yaw_quat)
@@ -70,14 +45,44 @@ BLADE_RGBA = (0.6, 0.62, 0.66, 1.0)
 HOLDER_RGBA = (0.25, 0.35, 0.6, 1.0)
 
 
+@register_task(env_id="vitacbullet/PencilSharpening-v0", default_demos=40,
+               stage_labels={"insert_sharpening": "Insert & Sharpening", "put_into_holder": "Put into Holder",
+                             "whole_task": "Whole Task"})
 class PencilSharpening(Task):
+    """**Description**: push the pencil held in the hand into the sharpener's hole, hold it on the blade
+    until it is sharpened, then put it into the pencil holder. The hole sits under a chamfered entrance
+    (FUNNEL) and is 1.2 mm wider than the pencil on each side; the blade at its bottom is a compliant
+    contact, hidden inside the hole. The block sits on a sideways spring mount (MOUNT_K, with stops at
+    MOUNT_TRAVEL), so a hand that is off the hole pushes the sharpener aside instead of snapping the lead
+    at once. Sharpening progresses only while the pencil presses the blade with between F_SHARP and
+    F_SHARP_MAX (harder jams the blade) and pushes the walls sideways with less than F_WALL: then it
+    advances by 1/SHARP_STEPS per control step, and the tip darkens from wood to graphite. What vision
+    lacks, and touch gives: once the tip is in the hole, how hard it presses the blade (whose height the
+    cameras cannot see) and whether it pushes against a wall (the shear the pads feel) are invisible. The
+    expert finds the hole with a spiral search when the tip lands on the block's top (force without
+    progress), regulates the blade force, and moves sideways along the walls' push until it fades.
+
+    **Randomizations**:
+    - the pencil, upright in the closed hand: its tip 15-30 mm above the sharpener's top (START_LIFT) and
+      within START_SPREAD of the block's centre (so up to ~9 mm off the hole), at a random yaw (±0.4 rad)
+      and grip height (START_GRIP);
+    - the sharpener's position (±15 mm) and yaw (±45°), its hole's offset from the block's centre
+      (±3.5 mm per axis) and the blade's height (±BLADE_SPREAD);
+    - the holder's position (±15 mm);
+    - variation "object": the pencil's length and colour.
+
+    **Success**: the pencil sharpened and standing in the holder, with no failure ("whole_task"). Stages,
+    in order: "insert_sharpening" (sharpening complete), "put_into_holder". Failures: "pencil broken"
+    (pushing far too hard: the blade above F_BREAK, or the walls above F_WALL_BREAK, as at the mount's
+    stops), "dropped pencil" (let go outside the holder: on the table, or fallen over).
+    """
+
     name = "pencil_sharpening"
     sensor = "sparse"
     stages = ("insert_sharpening", "put_into_holder", "whole_task")
     failures = ("pencil broken", "dropped pencil")
     max_steps = 350
-    # 1 (sessions 12-14): rigid walls, a fixed blade, no funnel; its expert failed at 2 mrad.
-    # 2 (sessions 15-19): the pencil started in a cup to be grasped; 3: it starts in the hand
+    # 3: the pencil starts in the hand (docs/results_log.md holds revisions 1-2)
     revision = 3
 
     def load(self, rig) -> None:

@@ -1,25 +1,10 @@
 """Tube collection (paper §4.1, dense sensor): take a thin, nearly transparent tube out of a bucket and
-push it down through the two aligned holes of a rack (upper plate, then lower plate), then let go so it
-stands in the rack.
-
-What vision lacks, and touch gives:
-- The tube is pale and thin ("transparent": TinyRenderer ignores alpha, so it is drawn in a colour close
-  to the rack's and the bucket's), and it leans in the bucket by a random 1-8 degrees in a random
-  direction, its bottom at a random depth. The gripper takes it at a random height, so the tube's pose in
-  the hand (tilt about the closing axis, length below the fingers) changes every episode. The tilt is the
-  angle of the line the tube presses into the gel; the expert reads it as privileged state and tilts the
-  tool to hold the tube upright (scene_utils.GraspHold keeps the tube from swinging in the soft grasp).
-- The third-view camera looks over the robot's shoulder: while the gripper is above the rack the arm
-  hides the rack's holes (measured with the segmentation mask), and the upper plate hides the lower hole.
-- The tube breaks under a contact force above F_BREAK from anything but the pads (a misaligned push
-  onto a plate): failure "tube broken". The closed-loop expert backs off at a small force and searches
-  in a spiral.
-"""
+stand it in a rack through two aligned holes."""
 from __future__ import annotations
 
 import numpy as np
 
-from vitacbullet.tasks.base import Task
+from vitacbullet.tasks.base import Task, register_task
 from vitacbullet.tasks.expert_utils import TiltMover, quat_between, spiral_offsets, upright_offset, wrap_half_turn
 from vitacbullet.tasks.scene_utils import (GraspHold, boxes_body, cup, cylinder_visual, env_contact_force, pad_contacts,
                                            plate_with_hole, segment_in_frame, set_third_view, yaw_quat)
@@ -42,7 +27,39 @@ BUCKET_RGBA = (0.55, 0.62, 0.70, 1.0)
 THIRD_VIEW = dict(eye=(-0.15, 0.0, 0.75), target=(0.40, -0.04, 0.03))
 
 
+@register_task(env_id="vitacbullet/TubeCollection-v0", default_demos=35,
+               stage_labels={"grasp_tube": "Grasp Tube", "insert_1st_hole": "Insert 1st Hole",
+                             "insert_2nd_hole": "Insert 2nd Hole", "whole_task": "Whole Task"})
 class TubeCollection(Task):
+    """**Description**: take a thin, nearly transparent tube out of a bucket and push it down through the
+    two aligned holes of a rack (upper plate, then lower plate), then let go so it stands in the rack.
+    What vision lacks, and touch gives:
+
+    - The tube is pale and thin ("transparent": TinyRenderer ignores alpha, so it is drawn in a colour
+      close to the rack's and the bucket's). The gripper takes it at a random height, so the tube's pose
+      in the hand (tilt about the closing axis, length below the fingers) changes every episode. The tilt
+      is the angle of the line the tube presses into the gel; the expert reads it as privileged state and
+      tilts the tool to hold the tube upright (scene_utils.GraspHold keeps the tube from swinging in the
+      soft grasp).
+    - The third-view camera looks over the robot's shoulder: while the gripper is above the rack the arm
+      hides the rack's holes (measured with the segmentation mask), and the upper plate hides the lower
+      hole.
+    - A misaligned push onto a plate breaks the tube; the closed-loop expert backs off at a small force
+      (F_SEARCH) and searches in a spiral.
+
+    **Randomizations**:
+    - the bucket's yaw (±45°), position (±10 mm) and floor height (4-16 mm: how deep the tube sits);
+    - the tube's lean: 1-8 degrees towards a random bucket wall, its bottom at a random offset;
+    - the rack's position (±15 mm) and yaw (±0.3 rad);
+    - variation "object": an opaque red cylinder (CYLINDER) in place of the tube.
+
+    **Success**: the tube through both holes, released and at rest, its bottom below the lower plate, with
+    no failure ("whole_task"). Stages, in order: "grasp_tube" (both pads on it, lifted 3 cm),
+    "insert_1st_hole", "insert_2nd_hole". Failures: "tube broken" (a control step's mean contact force
+    on the tube from anything but the pads above F_BREAK), "dropped tube" (after the grasp, let go lying
+    down or on the table outside the rack).
+    """
+
     name = "tube_collection"
     sensor = "dense"
     stages = ("grasp_tube", "insert_1st_hole", "insert_2nd_hole", "whole_task")

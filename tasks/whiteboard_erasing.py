@@ -1,24 +1,15 @@
-"""Whiteboard erasing (paper §4.1): grasp an eraser, then wipe two ink regions on a board.
-
-Why touch matters here: the board's height (±8 mm) and tilt (±2.5°) vary per episode, below what the
-64-px cpu-preset cameras resolve (a third-view pixel spans about 9 mm at the board), and an ink cell is
-removed only while the eraser passes over it with a normal force inside [F_MIN, F_MAX]. Above F_DAMAGE
-the episode fails ("excessive force"). The board is the soft side of the contact (the eraser's felt):
-about 1 mm per newton, so the erasing window is ~5 mm deep and a touch-blind press to the nominal height
-misses it on most boards.
+"""Whiteboard erasing (paper §4.1, dense sensor): grasp an eraser, then wipe two ink regions on a board.
 
 Why these numbers (measured with ``python -m vitacbullet.diagnostics.expert_tolerance`` and a touch-blind
-variant of the expert; README "whiteboard revision"): an earlier board of ~0.2 mm/N with failure at
-F_MAX passed the force-feedback expert in 0 of 6 episodes at 2 mrad of joint noise, far below a learned
-policy's ~4 mrad error, so erasing success was decided by luck, not by sensing. The present board passes
-the expert in 15 of 15 episodes at 2, 4 and 6 mrad, while a touch-blind expert completes 0 of 15
-(1 of 15 with session 4's pausing expert).
+variant of the expert; README "whiteboard revision"): the board passes the force-feedback expert in 15 of
+15 episodes at 2, 4 and 6 mrad of joint noise (a learned policy's error is ~4 mrad), while a touch-blind
+expert completes 0 of 15, so erasing success is decided by sensing, not by luck.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from vitacbullet.tasks.base import Task
+from vitacbullet.tasks.base import Task, register_task
 from vitacbullet.tasks.expert_utils import Mover, down_quat
 from vitacbullet.tasks.scene_utils import pose_in_frame
 
@@ -41,7 +32,28 @@ INK = (0.08, 0.1, 0.45, 1.0)
 BOARD_RGBA = (0.95, 0.95, 0.97, 1.0)
 
 
+@register_task(env_id="vitacbullet/WhiteboardErasing-v0", default_demos=50,
+               stage_labels={"grasp_eraser": "Grasp Eraser", "first_erase": "First Erase",
+                             "second_erase": "Second Erase", "whole_task": "Whole Task"})
 class WhiteboardErasing(Task):
+    """**Description**: pick up the eraser lying on the table and wipe both ink regions (GRID x GRID cells
+    each) off a whiteboard. An ink cell is removed only while the eraser passes over it for DWELL_STEPS
+    control steps with a normal force inside [F_MIN, F_MAX]. Why touch matters: the board's height and
+    tilt vary below what the 64-px cpu-preset cameras resolve (a third-view pixel spans about 9 mm at the
+    board), and the board is the soft side of the contact (the eraser's felt, about 1 mm per newton), so
+    the erasing window is ~5 mm deep and a touch-blind press to the nominal height misses it on most boards.
+
+    **Randomizations**:
+    - the board's height by ±HEIGHT_RANGE (8 mm) and its tilt about x and y by ±TILT_RANGE_DEG (2.5°);
+    - the eraser's position by ±15 mm and its yaw by ±0.25 rad;
+    - variation "object": the eraser's colour and the ink's colour.
+
+    **Success**: both regions erased ("second_erase") with no failure ("whole_task"). Stages, in order:
+    "grasp_eraser" (both pads on the eraser, lifted 2 cm), "first_erase", "second_erase".
+    Failures: "excessive force" (a control step's mean board force above F_DAMAGE), "dropped eraser"
+    (after the grasp, neither held nor on the board, back at table height).
+    """
+
     name = "whiteboard_erasing"
     sensor = "dense"
     stages = ("grasp_eraser", "first_erase", "second_erase", "whole_task")

@@ -1,4 +1,4 @@
-"""The one TensorDict key schema shared by envs, datasets and policies (see DESIGN.md).
+"""The one TensorDict key schema shared by envs, datasets and policies (docs/dataset.md).
 
 | key                                   | dtype, shape        |
 |---------------------------------------|---------------------|
@@ -13,7 +13,7 @@
 """
 CAMERAS = ("third", "wrist")
 PADS = ("left", "right")
-SENSOR_PRESETS = ("dense", "sparse")
+SENSOR_KINDS = ("dense", "sparse")  # the gel sensor kinds (vitacbullet.tactile.config.SENSOR_KINDS holds their settings)
 LIGHTING_MODES = ("none", "uniform", "nonuniform", "temporal")
 VARIATIONS = ("none", "object")
 
@@ -38,12 +38,5 @@ def action_reference_index(action_dim: int) -> list[int]:
     return [a * PROPRIO_PER_ARM + i for a in range(n_arms) for i in range(ACTION_PER_ARM)]
 
 
-TASKS = {
-    "tube_collection": "vitacbullet/TubeCollection-v0",
-    "lightbulb_insertion": "vitacbullet/LightbulbInsertion-v0",
-    "whiteboard_erasing": "vitacbullet/WhiteboardErasing-v0",
-    "pencil_sharpening": "vitacbullet/PencilSharpening-v0",
-}
-POLICIES = ("act", "act_t", "tactile_act", "vitacmotor", "dp", "policy_consensus")
 TACTILE_REPRS = ("raw", "cumulative", "tmc", "none")
 FUSIONS = ("mot", "concat", "cross_attn")

@@ -11,7 +11,7 @@ the work in flight. Tables are rebuilt from the cell files at the end of every r
 this process, with all ``workers``). Why: on a 2-core machine neither gains from its own parallelism
 (a 2-thread training step is ~1.2x faster than a 1-thread one; a 2-worker ``ParallelEnv`` evaluation is
 no faster than one env in-process, as torchrl's parent spin-waits on its workers and takes a core), so
-two cells side by side do about twice the work (README, session 14).
+two cells side by side do about twice the work (docs/results_log.md, entry 14).
 """
 from __future__ import annotations
 
@@ -21,9 +21,10 @@ from pathlib import Path
 
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
-from vitacbullet.tasks import check_task_revision, task_class
+from vitacbullet.tasks import check_task_revision, task_class, task_names
 
-TASK_ORDER = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
+# Table 1's tasks: the paper's four, in the registry's order (tasks.task_names())
+PAPER_TASKS = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
 ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
 NOMINAL = ("none", "none")  # (lighting, variation) of Table 1's cells
 
@@ -47,7 +48,7 @@ METHODS = {
     "dp_tmc": ("dp", {"tactile_repr": "tmc"}),
 }
 TABLES = {
-    "table1": {"tasks": TASK_ORDER, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
+    "table1": {"tasks": PAPER_TASKS, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
                                              "Policy Consensus": "policy_consensus", "TactileACT": "tactile_act",
                                              "ViTacMotor": "vitacmotor"}},
     "table2": {"tasks": ABLATION_TASKS, "rows": {"Base": "vitacmotor_base", "+TMC": "vitacmotor_tmc",
@@ -74,7 +75,7 @@ DEMO_SETTINGS = {
 def plan(tasks=None, methods=None, tables=None) -> dict:
     """{table: [(task, method, lighting, variation), ...]} restricted to the chosen tasks/methods/tables."""
     for t in tasks or ():
-        check_choice("task", t, TASK_ORDER)
+        check_choice("task", t, task_names())
     for m in methods or ():
         check_choice("method", m, METHODS)
     for t in tables or ():
@@ -100,7 +101,7 @@ class Benchmark:
         if int(jobs) < 1 or int(workers) < 1:
             raise VitacError("--jobs and --workers must be at least 1")
         # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
-        # and before session 14 a training ran on whatever the cell before it had left (evaluation sets
+        # and before commit 10f9ea2 a training ran on whatever the cell before it had left (evaluation sets
         # 1; torchrl's ParallelEnv adds its worker count back when it closes, up to the start value)
         self.jobs, self.threads = int(jobs), max(1, usable_cores() // int(jobs))
         self.position = None  # this process's progress-bar line (a parallel job sets its own)
@@ -163,10 +164,10 @@ class Benchmark:
         """The task's demos; ``flows``: the copy that also stores both DIS flows (the cumulative
         representation reads them). It is its own folder, so a finished flow-less dataset is never
         reused where flows are needed; the same seed records the same episodes in both."""
-        from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
+        from vitacbullet.data.demos import DemoRecorder, default_episodes
 
         s = DEMO_SETTINGS[self.preset]
-        n = self.demo_episodes or s["episodes"] or DEFAULT_EPISODES[task]
+        n = self.demo_episodes or s["episodes"] or default_episodes(task)
         path = self.out / "demos" / (f"{task}-flows" if flows else task)
 
         def run(p):
@@ -310,7 +311,7 @@ class Benchmark:
 def _finished_cell(marker: Path, task: str) -> dict:
     """A finished cell's record, refused if it was made with another revision of the task's scene: a
     resumed benchmark must not put an old scene's result in a table beside new ones (nor train on its
-    demos). The revision is in ``cell.json`` since session 18; older cells are read from what they made
+    demos). The revision is in ``cell.json`` since commit fa3ec96; older cells are read from what they made
     (demo or evaluation metadata, a checkpoint's config; no revision there = revision 1)."""
     rec = read_json(marker, "benchmark cell")
     rev = rec.get("task_revision") if isinstance(rec, dict) else None
@@ -323,7 +324,7 @@ def _finished_cell(marker: Path, task: str) -> dict:
 
 
 def _made_revision(path: Path):
-    """The task revision in what a pre-session-18 cell made, or None if nothing it made is there."""
+    """The task revision in what a cell made before commit fa3ec96, or None if nothing it made is there."""
     for name in ("meta.json", "results.json"):
         if (path / name).exists():
             return read_json(path / name, "benchmark cell output").get("task_revision", 1)

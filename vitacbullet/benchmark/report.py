@@ -3,11 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-STAGE_LABELS = {"grasp_tube": "Grasp Tube", "insert_1st_hole": "Insert 1st Hole", "insert_2nd_hole": "Insert 2nd Hole",
-                "whole_task": "Whole Task", "align_with_socket": "Align with Socket",
-                "insert_light_on": "Insert & Light on", "grasp_eraser": "Grasp Eraser", "first_erase": "First Erase",
-                "second_erase": "Second Erase", "insert_sharpening": "Insert & Sharpening",
-                "put_into_holder": "Put into Holder"}
+from vitacbullet.tasks import stage_label
+
 TITLES = {"table1": "Table 1: per-stage success of all methods",
           "table2": "Table 2: ablation of TMC and MoT (ViTacMotor)",
           "table3": "Table 3: tactile representations embedded in ACT and DP (whiteboard erasing)",
@@ -34,7 +31,7 @@ def markdown(report: dict) -> str:
             stages = list(trs[0]["stages"])
             lines += [f"**{task}** ({trs[0]['episodes']} episodes)", "",
                       "| method | " + ("condition | " if cond else "")
-                      + " | ".join(STAGE_LABELS.get(s, s) for s in stages) + " |",
+                      + " | ".join(stage_label(task, s) for s in stages) + " |",
                       "|---|" + ("---|" if cond else "") + "---|" * len(stages)]
             for r in trs:
                 lines.append(f"| {r['label']} | " + (f"{_condition(r)} | " if cond else "")
@@ -84,7 +81,7 @@ def bar_charts(report: dict, out: Path) -> list:
                        [100 * (r["stages"][s]["ci95"][1] - r["stages"][s]["success"]) for s in stages]]
                 xs = [i + (j - (len(trs) - 1) / 2) * width for i in range(len(stages))]
                 ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab, color=colours[lab])
-            ax.set_xticks(range(len(stages)), [STAGE_LABELS.get(s, s) for s in stages], fontsize=7)
+            ax.set_xticks(range(len(stages)), [stage_label(task, s) for s in stages], fontsize=7)
             ax.set_ylim(0, 105)
             ax.set_ylabel("success (%), Wilson 95 % CI")
             ax.set_title(f"{task} ({trs[0]['episodes']} ep.)", fontsize=9)

@@ -3,11 +3,20 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from vitacbullet.schema import PADS, TASKS
+from vitacbullet.schema import PADS
+from vitacbullet.tasks import task_class, task_names
 
-for _name, _id in TASKS.items():
-    if _id not in gym.registry:
-        gym.register(id=_id, entry_point="vitacbullet.envs.base:VitacEnv", kwargs={"task": _name})
+
+def register_gym_ids() -> None:
+    """Register the gymnasium id of every registered task that has one (idempotent: a task module
+    imported after this package calls it again to get its id)."""
+    for name in task_names():
+        env_id = task_class(name).env_id
+        if env_id is not None and env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="vitacbullet.envs.base:VitacEnv", kwargs={"task": name})
+
+
+register_gym_ids()
 
 
 def make_env(task: str = "whiteboard_erasing", tmc: bool = True, flows: bool = False, **kwargs):
@@ -16,6 +25,8 @@ def make_env(task: str = "whiteboard_erasing", tmc: bool = True, flows: bool = F
     kwargs go to :class:`vitacbullet.envs.base.VitacEnv` (lighting, variation, camera_hw, tactile_hw,
     control_hz, physics_hz, max_steps, sensor, expert) and ``full_privileged``.
     """
+    # torch and torchrl load on first use (cut on purpose): importing this package for the gym ids alone
+    # stays light
     from torchrl.envs import TransformedEnv
 
     from vitacbullet.envs.torchrl_env import VitacTorchEnv
@@ -29,4 +40,4 @@ def make_env(task: str = "whiteboard_erasing", tmc: bool = True, flows: bool = F
     return TransformedEnv(env, TactileMotionCorrelation(pads=pads, flows=flows))
 
 
-__all__ = ["make_env", "PADS"]
+__all__ = ["make_env", "register_gym_ids", "PADS"]

@@ -15,10 +15,11 @@ import numpy as np
 from gymnasium import spaces
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.schema import (ACTION_PER_ARM, ARM_DOF, CAMERA_HW, LIGHTING_MODES, SENSOR_PRESETS, TACTILE_HW,
+from vitacbullet.schema import (ACTION_PER_ARM, ARM_DOF, CAMERA_HW, LIGHTING_MODES, SENSOR_KINDS, TACTILE_HW,
                                 VARIATIONS)
 from vitacbullet.sim.lighting import sample_lighting
 from vitacbullet.sim.rig import Rig
+from vitacbullet.tasks import make_task, task_class
 
 RESET_OPTIONS = ("lighting", "variation")
 
@@ -33,8 +34,6 @@ def check_action_noise(action_noise) -> float:
 def check_expert_options(task: str, options) -> dict:
     """A task's own expert settings (``vitacbullet demos --expert-option NAME=VALUE``): each must be one
     of the task's ``expert_options`` and a number in its range, else a clear error."""
-    from vitacbullet.tasks import task_class
-
     options, known = dict(options or {}), task_class(task).expert_options
     for name, value in options.items():
         if name not in known:
@@ -57,12 +56,10 @@ class VitacEnv(gym.Env):
                  max_steps: int | None = None, sensor: str | None = None, expert: bool | str = False,
                  render_mode: str | None = "rgb_array", action_noise: float = 0.0,
                  expert_options: dict | None = None):
-        from vitacbullet.tasks import make_task
-
         check_choice("lighting mode", lighting, LIGHTING_MODES)
         check_choice("variation", variation, VARIATIONS)
         if sensor is not None:
-            check_choice("sensor preset", sensor, SENSOR_PRESETS)
+            check_choice("sensor kind", sensor, SENSOR_KINDS)
         if render_mode not in (None, "rgb_array"):
             raise VitacError(f"unknown render_mode {render_mode!r}; choose 'rgb_array' or None")
         self.task = make_task(task)
