@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from vitacbullet.schema import SENSOR_PRESETS, TACTILE_HW
+from vitacbullet.schema import SENSOR_KINDS, TACTILE_HW
 
 
 def _time_reads(sensor, n):
@@ -26,18 +26,18 @@ def run(quick: bool = False) -> dict:
 
     n = 30 if quick else 300
     fps, breakdown, fps_flat = {}, {}, {}
-    for preset in SENSOR_PRESETS:
-        rig = ProbeRig(preset=preset, shape="sphere", seed=0, hw=TACTILE_HW)
+    for kind in SENSOR_KINDS:
+        rig = ProbeRig(kind=kind, shape="sphere", seed=0, hw=TACTILE_HW)
         try:
             rig.run([("wait", 0.05)])
             dt, _ = _time_reads(rig.sensor, n)
-            fps_flat[preset] = round(1.0 / dt, 1)
+            fps_flat[kind] = round(1.0 / dt, 1)
             rig.run([("press", 5.0, 0.4), ("hold", 0.1)])
             assert rig.sensor.read()["rendered"]
             dt, stages = _time_reads(rig.sensor, n)
-            fps[preset] = round(1.0 / dt, 1)
+            fps[kind] = round(1.0 / dt, 1)
             stages["total"] = round(dt * 1e3, 3)
-            breakdown[preset] = stages
+            breakdown[kind] = stages
         finally:
             rig.close()
     return {"tactile_fps": fps, "tactile_ms_breakdown": breakdown, "tactile_fps_no_contact": fps_flat,

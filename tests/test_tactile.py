@@ -15,8 +15,8 @@ HW = (60, 80)            # small images keep the suite fast; pad 20 x 15 mm -> 0
 PAD = (0.020, 0.015)
 
 
-def _rig(preset="sparse", shape="sphere", seed=0, **kw):
-    return ProbeRig(preset=preset, shape=shape, seed=seed, hw=kw.pop("hw", HW), pad_size=PAD, **kw)
+def _rig(kind="sparse", shape="sphere", seed=0, **kw):
+    return ProbeRig(kind=kind, shape=shape, seed=seed, hw=kw.pop("hw", HW), pad_size=PAD, **kw)
 
 
 def _patch_mean_dx(frame, thr=1e-5):
@@ -282,7 +282,7 @@ def test_no_contact_gives_the_reference_frame_up_to_noise():
         rig.close()
 
 
-def test_same_seed_same_images_other_seed_or_preset_differs():
+def test_same_seed_same_images_other_seed_or_kind_differs():
     script = [("press", 4.0, 0.3), ("slide", 0.001, 0, 0.1)]
     runs = {}
     for key in (("dense", 3), ("dense", 3), ("dense", 4), ("sparse", 3)):
@@ -341,3 +341,32 @@ def test_bad_input_gives_clear_errors():
         c.disconnect()
     with pytest.raises(VitacError, match="indenter shape"):
         ProbeRig(shape="cube")
+
+
+def test_sensor_kinds_are_one_name_in_the_schema_the_sensor_and_its_config():
+    """The envs check ``schema.SENSOR_KINDS`` without importing the sensor, the sensor builds from its own
+    table: the two must name the same kinds, and a kind reaches the config under that name."""
+    from vitacbullet import schema
+    from vitacbullet.tactile.config import SENSOR_KINDS
+
+    assert tuple(SENSOR_KINDS) == schema.SENSOR_KINDS == ("dense", "sparse")
+    s = GelSensor(kind="sparse", hw=HW, pad_size=PAD)
+    assert s.cfg.kind == "sparse" and s.cfg.marker_kind == "grid"
+    with pytest.raises(VitacError, match=r"^unknown sensor kind 'medium'; choose one of: dense, sparse$"):
+        GelSensor(kind="medium")
+    with pytest.raises(VitacError, match="unknown sensor kind 'medium'"):
+        ProbeRig(kind="medium")
+
+
+def test_sensor_revision_check_refuses_only_another_recorded_revision(monkeypatch):
+    from vitacbullet.tactile import config
+
+    assert isinstance(config.SENSOR_REVISION, int) and config.SENSOR_REVISION >= 1
+    config.check_sensor_revision(config.SENSOR_REVISION, "dataset d", "record the demos again")
+    config.check_sensor_revision(None, "dataset d", "record the demos again")  # not recorded: nothing to check
+    monkeypatch.setattr(config, "SENSOR_REVISION", config.SENSOR_REVISION + 1)
+    with pytest.raises(VitacError, match=r"^dataset d was made with revision 1 of the gel sensor, but this "
+                                         r"version's sensor is revision 2 .*; record the demos again$"):
+        config.check_sensor_revision(1, "dataset d", "record the demos again")
+    with pytest.raises(VitacError, match="not an integer"):
+        config.check_sensor_revision("2", "dataset d", "record the demos again")

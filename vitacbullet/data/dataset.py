@@ -1,6 +1,6 @@
 """Demo datasets for training: load (with clear errors), split by episode, precompute action chunks, sample.
 
-The on-disk format is the contract in DATASET.md: ``DIR/data`` (a TensorDict memmap, batch [N] = all
+The on-disk format is the contract in docs/dataset.md: ``DIR/data`` (a TensorDict memmap, batch [N] = all
 frames of all episodes in episode order) and ``DIR/meta.json``.
 
 Sampling follows the torchrl note (§5): action chunks and their ``is_pad`` masks are precomputed
@@ -12,6 +12,7 @@ Keys in JSON (config.json, meta) are written ``"pixels/third"``; ``key_str``/``k
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,15 +49,11 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
         raise VitacError(f"dataset memmap {data_dir} is missing (no {data_dir / 'meta.json'}); "
                          "re-record the dataset with `vitacbullet demos`")
     _check_memmap_files(data_dir)
-    try:
-        td = TensorDict.load_memmap(data_dir)
-    except Exception as e:  # tensordict raises many types for a damaged memmap
-        raise VitacError(f"dataset memmap {data_dir} is corrupt or truncated ({type(e).__name__}: {e}); "
-                         "re-record the dataset") from None
+    td = load_memmap(data_dir, "dataset memmap", "re-record the dataset")
     for k in REQUIRED_KEYS:
         if k not in td.keys():
             raise VitacError(f"dataset {data_dir} has no {k!r} entry; it does not follow the dataset contract "
-                             "(DATASET.md); re-record it")
+                             "(docs/dataset.md); re-record it")
     frames = meta.get("frames")
     if frames is not None and int(frames) != td.batch_size[0]:
         raise VitacError(f"dataset {path}: meta.json says {frames} frames but {data_dir} holds "
@@ -69,11 +66,35 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
     return td, meta
 
 
+# The files tensordict 0.15 writes a non-tensor leaf to when it is not JSON: pickles, which run code
+# when loaded. Named only for the error message: ``allow_pickle=False`` is what refuses them.
+_PICKLE_FILES = ("other.pickle", "pickle.pkl")
+
+
+def load_memmap(data_dir, what: str, fix: str) -> TensorDict:
+    """``TensorDict.load_memmap`` that never unpickles: datasets are shared between labs, and a pickled
+    non-tensor leaf would run its code here, before any validation. Every failure is a one-line
+    VitacError naming ``what`` and ``data_dir`` and ending in ``fix``."""
+    data_dir = Path(data_dir)
+    pickled = sorted(str(f.relative_to(data_dir)) for name in _PICKLE_FILES for f in data_dir.rglob(name))
+    if pickled:
+        raise _pickle_refused(what, data_dir, ", ".join(pickled), fix)
+    try:
+        return TensorDict.load_memmap(data_dir, allow_pickle=False)
+    except Exception as e:  # tensordict raises many types for a damaged memmap
+        if isinstance(e, RuntimeError) and "pickle" in str(e).lower():  # a pickle the scan did not know by name
+            raise _pickle_refused(what, data_dir, "a pickled entry", fix) from None
+        raise VitacError(f"{what} {data_dir} is corrupt or truncated ({type(e).__name__}: {e}); {fix}") from None
+
+
+def _pickle_refused(what: str, data_dir: Path, files: str, fix: str) -> VitacError:
+    return VitacError(f"{what} {data_dir} holds pickled non-tensor data ({files}), which can run code when "
+                      f"loaded, so it is not loaded; {fix} (entries must be tensors, or JSON values)")
+
+
 def _check_memmap_files(data_dir: Path) -> None:
     """Check each memmap file's size against tensordict's meta.json BEFORE loading: loading re-extends a
     truncated file with zeros (verified), which would silently train on blank frames."""
-    import os
-
     meta_file = data_dir / "meta.json"
     meta = read_json(meta_file, what="dataset memmap metadata")
     for name, entry in meta.items():

@@ -1,4 +1,4 @@
-"""Recording expert demonstrations through torchrl collectors into the dataset contract (DATASET.md).
+"""Recording expert demonstrations through torchrl collectors into the dataset contract (docs/dataset.md).
 
 Layout while recording (everything written atomically, so a kill loses only episodes in flight):
 
@@ -24,13 +24,18 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from vitacbullet.data.dataset import load_memmap
 from vitacbullet.errors import VitacError
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
+from vitacbullet.tactile.config import SENSOR_REVISION
 from vitacbullet.tasks import failure_counts, failure_names, task_class
 
-# paper demo counts (Table 1)
-DEFAULT_EPISODES = {"tube_collection": 35, "lightbulb_insertion": 60, "whiteboard_erasing": 50,
-                    "pencil_sharpening": 40}
+
+def default_episodes(task: str) -> int:
+    """Demos recorded when no count is given: the task's ``default_demos`` (the paper's Table 1 counts)."""
+    return task_class(task).default_demos
+
+
 # privileged entries kept in the dataset (small; for analysis, never a policy input)
 KEEP_PRIVILEGED_MAX = 16
 
@@ -228,8 +233,9 @@ class DemoRecorder:
     def _consolidate(self, kept: list, done: dict) -> dict:
         # Streamed episode by episode into a preallocated memmap: with flows the whiteboard's 50 demos
         # are ~16 GB, and reading them all into RAM to torch.cat them was killed for memory on a
-        # 24 GB machine (session 11).
-        eps = [TensorDict.load_memmap(self.out / "episodes" / f"{k:06d}") for k in kept]
+        # 24 GB machine (fixed in commit c6c47ac).
+        eps = [load_memmap(self.out / "episodes" / f"{k:06d}", "recorded episode",
+                           "delete that folder and rerun with --resume to record it again") for k in kept]
         proto = eps[0][:1].clone()
         proto["episode"] = torch.zeros(1, dtype=torch.int64)
         tmp = self.out / ".tmp-data"
@@ -266,7 +272,9 @@ class DemoRecorder:
         return {
             "task": self.task, "task_revision": task_class(self.task).revision,
             "episodes": len(kept), "frames": int(data.shape[0]), "seed": self.seed,
-            "sensor": self.env_kwargs.get("sensor") or _task_sensor(self.task),
+            # "sensor" is the sensor kind's name (schema.SENSOR_KINDS; the key predates the word "kind"),
+            # "sensor_revision" the version of the sensor model that rendered it (check_sensor_revision)
+            "sensor": self.env_kwargs.get("sensor") or _task_sensor(self.task), "sensor_revision": SENSOR_REVISION,
             "resolutions": {"camera": list(self.env_kwargs.get("camera_hw", CAMERA_HW)),
                             "tactile": list(self.env_kwargs.get("tactile_hw", TACTILE_HW))},
             "control_hz": self.env_kwargs.get("control_hz", 20.0),

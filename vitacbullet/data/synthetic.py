@@ -1,4 +1,4 @@
-"""A small synthetic dataset in the exact DATASET.md format, for tests and benchmarks.
+"""A small synthetic dataset in the exact dataset format (docs/dataset.md), for tests and benchmarks.
 
 A learnable toy: a red square moves across the third-view camera, a green one across the wrist
 camera, and a contact blob grows then shrinks on both tactile pads. The action reads all of them:

@@ -5,7 +5,7 @@ Each probe episode: wait, press to a force, hold, slide 2 mm in a random directi
 comes from the rig. Training episodes use the sphere, cylinder and box indenters at 2/4/6 N; held-out test
 episodes use new seeds, unseen forces (3/5/7 N) and also the unseen ring indenter.
 
-Measured per sensor preset (``dense``, ``sparse``):
+Measured per sensor kind (``dense``, ``sparse``):
 
 * ``contact_state_accuracy``: the same classifier (:mod:`vitacbullet.diagnostics.classifier`) trained on each
   representation, 4 classes (no_contact, making, stable, releasing; sliding frames left out), held-out
@@ -119,10 +119,10 @@ def _slide_leads(tmc: np.ndarray, states, angle: float) -> list:
     return out
 
 
-def run_episode(preset: str, spec: dict, keep_frames: bool = False) -> Summary:
+def run_episode(kind: str, spec: dict, keep_frames: bool = False) -> Summary:
     from vitacbullet.sim.probe import ProbeRig
 
-    with ProbeRig(preset=preset, shape=spec["shape"], seed=spec["seed"]) as rig:
+    with ProbeRig(kind=kind, shape=spec["shape"], seed=spec["seed"]) as rig:
         frames = rig.run(probe_script(spec["force"], spec["angle"]))
     rgb = np.stack([f["rgb"] for f in frames])
     truth = np.stack([f["marker_disp"] for f in frames]).astype(np.float32)

@@ -23,7 +23,7 @@ label, one of ``CONTACT_STATES`` — ``segment`` (index), ``time``, ``target_for
 (x, y, z of the tip, yaw in the pad frame). Example::
 
     from vitacbullet.sim.probe import ProbeRig
-    rig = ProbeRig(preset="dense", shape="sphere", seed=0)
+    rig = ProbeRig(kind="dense", shape="sphere", seed=0)
     frames = rig.run([("wait", 0.1), ("press", 5.0, 0.5), ("hold", 0.3),
                       ("slide", 0.003, 0.0, 0.6), ("release", 0.4)])
     print([f["state"] for f in frames])
@@ -48,13 +48,13 @@ _SEGMENT_ARGS = {"press": 2, "hold": 1, "slide": 3, "twist": 2, "release": 1, "w
 
 
 class ProbeRig:
-    def __init__(self, preset: str = "dense", shape: str = "sphere", seed: int = 0, hw=(120, 160),
+    def __init__(self, kind: str = "dense", shape: str = "sphere", seed: int = 0, hw=(120, 160),
                  pad_size=(0.020, 0.015), physics_hz: int = 240, control_hz: int = 20,
                  indenter_friction: float = 1.0, **sensor_overrides):
         check_choice("indenter shape", shape, SHAPES)
         if physics_hz % control_hz:
             raise VitacError(f"physics_hz={physics_hz} must be a multiple of control_hz={control_hz}")
-        self.sensor = GelSensor(preset=preset, hw=hw, pad_size=pad_size, **sensor_overrides)
+        self.sensor = GelSensor(kind=kind, hw=hw, pad_size=pad_size, **sensor_overrides)
         self.shape = shape
         self.dt = 1.0 / physics_hz
         self.substeps = physics_hz // control_hz

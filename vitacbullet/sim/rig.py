@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.schema import ACTION_PER_ARM, CAMERA_HW, SENSOR_PRESETS, TACTILE_HW
+from vitacbullet.schema import ACTION_PER_ARM, CAMERA_HW, SENSOR_KINDS, TACTILE_HW
 from vitacbullet.sim.camera import Camera
 from vitacbullet.sim.client import close_client, make_client
 from vitacbullet.sim.lighting import LightingState
@@ -25,7 +25,7 @@ class Rig:
     def __init__(self, num_arms: int = 1, physics_hz: float = 240.0, control_hz: float = 20.0,
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, sensor: str = "dense", third_view=None):
         check_choice("number of arms", num_arms, (1, 2))
-        check_choice("sensor preset", sensor, SENSOR_PRESETS)
+        check_choice("sensor kind", sensor, SENSOR_KINDS)
         substeps = physics_hz / control_hz
         if control_hz <= 0 or physics_hz <= 0 or abs(substeps - round(substeps)) > 1e-9:
             raise VitacError(f"physics_hz ({physics_hz}) must be a positive multiple of control_hz ({control_hz})")
@@ -65,7 +65,7 @@ class Rig:
                                          link=arm.wrist_camera_link)
             for finger, link in arm.pad_links.items():
                 name = f"{side}{finger}"
-                s = old_sensors.get(name) or self._GelSensor(preset=self.sensor, hw=self.tactile_hw)
+                s = old_sensors.get(name) or self._GelSensor(kind=self.sensor, hw=self.tactile_hw)
                 s.attach(c, arm.uid, link)
                 self.sensors[name] = s
         self.action_low = np.concatenate([a.action_low for a in self.arms])

@@ -3,7 +3,7 @@
 ``GelSensor`` (sensor.py) is the public entry point. ``vitacbullet.sim.probe.ProbeRig`` presses
 indenters into a single pad for tests, figures and analysis.
 """
-from vitacbullet.tactile.config import PRESETS, SensorConfig
+from vitacbullet.tactile.config import SENSOR_KINDS, SENSOR_REVISION, SensorConfig
 from vitacbullet.tactile.sensor import GelSensor
 
-__all__ = ["GelSensor", "SensorConfig", "PRESETS"]
+__all__ = ["GelSensor", "SensorConfig", "SENSOR_KINDS", "SENSOR_REVISION"]

@@ -1,8 +1,12 @@
-"""Gel sensor parameters and the two presets (``dense``: random dots like InTac/DM-Tac, ``sparse``: a
+"""Gel sensor parameters and the two sensor kinds (``dense``: random dots like InTac/DM-Tac, ``sparse``: a
 regular dot grid like the Xense sensor).
 
-All lengths are metres, forces newtons. ``SensorConfig.make(preset, hw, pad_size, **overrides)`` checks
+All lengths are metres, forces newtons. ``SensorConfig.make(kind, hw, pad_size, **overrides)`` checks
 the user's input and is the only way the sensor builds its configuration.
+
+``SENSOR_REVISION`` versions the sensor model as a whole: demos record it (``meta.json``'s
+``sensor_revision``, beside ``sensor``, the kind's name) and training and evaluation refuse data of
+another revision (``check_sensor_revision``), as they do for a task's ``revision``.
 """
 from __future__ import annotations
 
@@ -10,12 +14,17 @@ import dataclasses
 from dataclasses import dataclass
 
 from vitacbullet.errors import VitacError, check_choice
-from vitacbullet.schema import SENSOR_PRESETS, TACTILE_HW
+from vitacbullet.schema import TACTILE_HW
+
+# Bump when the sensor's rendering changes (any default or kind override below, or the imprint, optics,
+# marker or displacement code): images of demos recorded before would then differ from what the
+# simulator renders now, so a policy trained on them is not a result on this version.
+SENSOR_REVISION = 1
 
 
 @dataclass(frozen=True)
 class SensorConfig:
-    preset: str = "dense"
+    kind: str = "dense"                     # one of SENSOR_KINDS
     hw: tuple = TACTILE_HW                  # image (rows, cols)
     pad_size: tuple = (0.020, 0.015)        # sensing area (width along x = columns, height along y = rows)
 
@@ -68,17 +77,17 @@ class SensorConfig:
         return self.pad_size[0] / self.hw[1]
 
     @staticmethod
-    def make(preset: str = "dense", hw=TACTILE_HW, pad_size=(0.020, 0.015), **overrides) -> "SensorConfig":
-        check_choice("tactile sensor preset", preset, SENSOR_PRESETS)
+    def make(kind: str = "dense", hw=TACTILE_HW, pad_size=(0.020, 0.015), **overrides) -> "SensorConfig":
+        check_choice("sensor kind", kind, SENSOR_KINDS)  # the table's keys: schema.SENSOR_KINDS names them too
         hw = _check_hw(hw)
         pad_size = _check_pad_size(pad_size, hw)
         fields = {f.name for f in dataclasses.fields(SensorConfig)}
         bad = sorted(set(overrides) - fields)
         if bad:
             raise VitacError(f"unknown GelSensor option(s) {', '.join(bad)}; valid options: {', '.join(sorted(fields))}")
-        kw = dict(PRESETS[preset])
+        kw = dict(SENSOR_KINDS[kind])
         kw.update(overrides)
-        cfg = SensorConfig(preset=preset, hw=hw, pad_size=pad_size, **kw)
+        cfg = SensorConfig(kind=kind, hw=hw, pad_size=pad_size, **kw)
         if not 0 < cfg.max_indent <= cfg.depth_window:
             raise VitacError(f"max_indent={cfg.max_indent} must be in (0, depth_window={cfg.depth_window}]")
         if cfg.contact_stiffness <= 0 or cfg.shear_stiffness <= 0:
@@ -115,8 +124,10 @@ def _check_pad_size(pad_size, hw) -> tuple:
     return (wx, hy)
 
 
-# Overrides per preset on top of the dataclass defaults (which are the dense sensor's).
-PRESETS = {
+# Overrides per sensor kind on top of the dataclass defaults (which are the dense sensor's). A new kind is
+# one entry here and its name in schema.SENSOR_KINDS (which the envs and the CLI check without importing
+# the sensor); changing an entry changes the rendering: bump SENSOR_REVISION.
+SENSOR_KINDS = {
     "dense": dict(),
     "sparse": dict(
         background_rgb=(206, 210, 214),
@@ -132,3 +143,16 @@ PRESETS = {
         gel_texture=1.5,
     ),
 }
+
+
+def check_sensor_revision(revision, what: str, fix: str) -> None:
+    """Refuse ``what`` (demos, a checkpoint) made with another ``SENSOR_REVISION``: its tactile images are
+    not what this version renders. Data without a recorded revision (a user's own recordings, the
+    synthetic datasets, demos recorded before the revision was recorded) has nothing to check."""
+    if revision is None:
+        return
+    if not isinstance(revision, int) or isinstance(revision, bool):
+        raise VitacError(f"{what} records sensor_revision {revision!r}, which is not an integer; {fix}")
+    if revision != SENSOR_REVISION:
+        raise VitacError(f"{what} was made with revision {revision} of the gel sensor, but this version's "
+                         f"sensor is revision {SENSOR_REVISION} (the rendering changed); {fix}")

@@ -1,6 +1,6 @@
 """``GelSensor``: an optical tactile sensor inside a soft gel pad of a PyBullet body.
 
-    s = GelSensor(preset="dense", hw=(120, 160), pad_size=(0.020, 0.015))
+    s = GelSensor(kind="dense", hw=(120, 160), pad_size=(0.020, 0.015))
     s.attach(client, body_uid, link_index)   # sets the pad's contact stiffness/damping and friction
     s.reset(rng)                             # new episode: new marker pattern, background, noise
     ...each physics step: client.stepSimulation(); s.update()
@@ -48,8 +48,8 @@ from vitacbullet.tactile.optics import Optics
 
 
 class GelSensor:
-    def __init__(self, preset: str = "dense", hw=(120, 160), pad_size=(0.020, 0.015), **overrides):
-        self.cfg = SensorConfig.make(preset, hw, pad_size, **overrides)
+    def __init__(self, kind: str = "dense", hw=(120, 160), pad_size=(0.020, 0.015), **overrides):
+        self.cfg = SensorConfig.make(kind, hw, pad_size, **overrides)
         self.h, self.w = self.cfg.hw
         self.px = self.cfg.px
         d = self.cfg.depth_downsample
@@ -65,7 +65,7 @@ class GelSensor:
 
     # ------------------------------------------------------------------ lifecycle
     def attach(self, client, body_uid: int, link_index: int) -> "GelSensor":
-        """Bind to the pad link and give it the preset's soft contact and friction."""
+        """Bind to the pad link and give it the sensor's soft contact and friction."""
         bodies = {client.getBodyUniqueId(i) for i in range(client.getNumBodies())}
         if body_uid not in bodies:
             raise VitacError(f"GelSensor.attach: body {body_uid} does not exist in this client "
