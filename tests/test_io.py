@@ -83,3 +83,30 @@ def test_a_refused_or_failed_job_leaves_no_empty_folder(tmp_path):
     with pytest.raises(VitacError, match="is a file, not a folder"):  # an --out that is a file: named, kept
         train("act", tmp_path / "no_such_demos", tmp_path / "file", preset="tiny", steps=1, progress=False)
     assert (tmp_path / "file").read_text() == "keep me"
+
+
+def test_output_and_input_checks_refuse_before_anything_is_made(tmp_path):
+    """An output under an existing file, a file where a folder goes (and the reverse), a wrong suffix and a
+    missing input are each refused with a VitacError naming the path; nothing is created or changed."""
+    from vitacbullet.errors import VitacError
+    from vitacbullet.io import check_input, check_output_dir, check_output_file, exclusive_dir
+
+    f = tmp_path / "file"
+    f.write_text("keep me")
+    assert check_output_dir(tmp_path / "a" / "b", "x") == tmp_path / "a" / "b"  # makeable: accepted, not made
+    assert check_output_file(tmp_path / "a" / "c.png", "x", ".png") == tmp_path / "a" / "c.png"
+    assert check_output_file(f, "x") == f  # an existing file may be replaced
+    for call, says in ((lambda: check_output_dir(f, "x"), "is a file, not a folder"),
+                       (lambda: check_output_dir(f / "sub" / "deeper", "x"), f"{f} is a file, not a folder"),
+                       (lambda: check_output_file(f / "sub" / "out.png", "x", ".png"), "out.png cannot be written"),
+                       (lambda: check_output_file(tmp_path, "x"), "is a folder"),
+                       (lambda: check_output_file(tmp_path / "o.jpg", "x", ".png"), "must end in .png"),
+                       (lambda: check_input(tmp_path / "nope", "dataset"), "dataset"),
+                       (lambda: check_input(f, "dataset", "folder"), "give a folder"),
+                       (lambda: check_input(tmp_path, "video", "file"), "give a file")):
+        with pytest.raises(VitacError, match=says):
+            call()
+    with pytest.raises(VitacError, match="cannot be written"):  # was a NotADirectoryError traceback
+        with exclusive_dir(f / "run", "a test"):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"] and f.read_text() == "keep me"

@@ -4,12 +4,18 @@ Each sub-command lives in its own module ``vitacbullet.commands.<name>`` that de
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only
 when their command runs, so ``vitacbullet --help`` stays fast and one broken command cannot
 break the others.
+
+Bad input ends in one line on stderr, ``vitacbullet <command>: error: ...``, and exit status 2: a
+VitacError from the command, or a usage error from parsing (the argument types in
+``vitacbullet.commands`` check counts, sizes and paths there, before any work starts).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+
+from vitacbullet.errors import VitacError
 
 # command name -> module under vitacbullet.commands
 COMMANDS = {
@@ -36,8 +42,29 @@ def _load(name: str):
         raise
 
 
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a usage error raised for ``main`` to print as one line (not usage text + error)."""
+
+    def error(self, message):
+        raise _UsageError(message)
+
+
+def _prog(command: str | None) -> str:
+    return "vitacbullet" if command is None else f"vitacbullet {command}"
+
+
+def _refuse(command: str | None, message) -> int:
+    prog = _prog(command)
+    print(f"{prog}: error: " + " ".join(str(message).splitlines()), file=sys.stderr)  # one line, always
+    return 2
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vitacbullet", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="vitacbullet", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         if only is not None and name != only:
@@ -54,27 +81,24 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from vitacbullet.errors import VitacError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     chosen = next((a for a in argv if not a.startswith("-")), None)
     if chosen is not None and chosen not in COMMANDS:
-        print(f"vitacbullet: error: unknown command {chosen!r}; choose one of: {', '.join(COMMANDS)}",
-              file=sys.stderr)
-        return 2
+        return _refuse(None, f"unknown command {chosen!r}; choose one of: {', '.join(COMMANDS)}")
     parser = build_parser(only=chosen)
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as e:
+        return _refuse(chosen, f"{e}; see `{_prog(chosen)} --help`")
     if not hasattr(args, "_run"):
         if chosen is not None:
-            print(f"vitacbullet: error: command {chosen!r} is not available in this version", file=sys.stderr)
-            return 2
+            return _refuse(None, f"command {chosen!r} is not available in this version")
         parser.print_help()
         return 0
     try:
         return int(args._run(args) or 0)
     except VitacError as e:
-        print(f"vitacbullet {chosen}: error: {e}", file=sys.stderr)
-        return 2
+        return _refuse(chosen, e)
     except KeyboardInterrupt:
         print(f"vitacbullet {chosen}: interrupted; finished work is kept, rerun with --resume where supported",
               file=sys.stderr)

@@ -1,5 +1,6 @@
-"""Atomic file writes (a killed job leaves either the old file or the new one, never half of one), and
-output folders held by one process at a time."""
+"""Atomic file writes (a killed job leaves either the old file or the new one, never half of one),
+output folders held by one process at a time, and the checks that refuse an input or output path before
+any work starts."""
 from __future__ import annotations
 
 import contextlib
@@ -9,6 +10,8 @@ import json
 import os
 import tempfile
 from pathlib import Path
+
+from vitacbullet.errors import VitacError
 
 
 def _umask() -> int:
@@ -51,8 +54,6 @@ def write_json_atomic(path, obj) -> None:
 
 def read_json(path, what: str = "file"):
     """Read JSON, turning a missing or corrupt file into a VitacError that names it."""
-    from vitacbullet.errors import VitacError
-
     path = Path(path)
     if not path.exists():
         raise VitacError(f"{what} {path} does not exist")
@@ -60,6 +61,53 @@ def read_json(path, what: str = "file"):
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise VitacError(f"{what} {path} is corrupt ({e}); delete it and recreate it") from None
+
+
+def _check_creatable(path: Path, folder: Path, flag: str) -> None:
+    """Refuse output ``path`` when its ``folder`` cannot be made: the nearest part of that folder that
+    exists must be a writable folder. Nothing is created, so a refused command leaves nothing behind."""
+    have = folder
+    while not have.exists() and have != have.parent:
+        have = have.parent
+    if not have.is_dir():
+        raise VitacError(f"{path} cannot be written: {have} is a file, not a folder; choose another {flag}")
+    if not os.access(have, os.W_OK | os.X_OK):
+        raise VitacError(f"{path} cannot be written: {have} is not writable for this user; choose "
+                         f"another {flag} or fix its permissions")
+
+
+def check_output_dir(path, what: str, flag: str = "--out") -> Path:
+    """``path`` as an output folder of ``what``: refused (a VitacError) when it is a file or cannot be
+    made, before any work starts."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise VitacError(f"{path} is a file, not a folder; {what} writes a folder there: choose another {flag}")
+    _check_creatable(path, path, flag)
+    return path
+
+
+def check_output_file(path, what: str, suffix: str | None = None, flag: str = "--out") -> Path:
+    """``path`` as an output file of ``what`` (ending in ``suffix`` when given): refused when it is a
+    folder, has another suffix, or its folder cannot be made, before any work starts."""
+    path = Path(path)
+    if suffix is not None and path.suffix.lower() != suffix:
+        raise VitacError(f"{path} must end in {suffix}; give a {suffix} file name")
+    if path.is_dir():
+        raise VitacError(f"{path} is a folder; {what} writes a file there: give a file name")
+    _check_creatable(path, path.parent, flag)
+    return path
+
+
+def check_input(path, what: str, kind: str | None = None) -> Path:
+    """``path`` as an existing input (``kind`` "file" or "folder" when only one will do)."""
+    path = Path(path)
+    if not path.exists():
+        raise VitacError(f"{what} {path} does not exist; check the path")
+    if kind == "file" and path.is_dir():
+        raise VitacError(f"{what} {path} is a folder; give a file")
+    if kind == "folder" and not path.is_dir():
+        raise VitacError(f"{what} {path} is a file; give a folder")
+    return path
 
 
 @contextlib.contextmanager
@@ -70,11 +118,7 @@ def exclusive_dir(path, what: str):
     folder itself: nothing is written into it, and the kernel drops the lock when the process dies, so
     a ``--resume`` after a kill never meets a stale lock. A folder the block leaves empty is removed
     again, so bad input leaves nothing behind. Where flock is missing (Windows), nothing is locked."""
-    from vitacbullet.errors import VitacError
-
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise VitacError(f"{path} is a file, not a folder; {what} writes a folder there: choose another --out")
+    path = check_output_dir(path, what)
     made = not path.exists()
     path.mkdir(parents=True, exist_ok=True)
     try:

@@ -5,13 +5,14 @@ import importlib
 import json
 import platform
 import time
-from pathlib import Path
+
+from vitacbullet.commands import output_file
 
 HELP = "run speed benchmarks (one thread) and write them to a JSON file"
 
 
 def add_arguments(p):
-    p.add_argument("--out", required=True, type=Path, help="JSON file to write")
+    p.add_argument("--out", required=True, type=output_file("bench"), help="JSON file to write")
     p.add_argument("--only", nargs="*", default=None, help="suites to run (default: all available)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run, noisier)")
 

@@ -1,26 +1,27 @@
 """``vitacbullet benchmark``: demos -> train every method -> evaluate; writes the paper's tables."""
 from __future__ import annotations
 
-from pathlib import Path
+from vitacbullet.commands import nonneg_int, output_dir, positive_int
+from vitacbullet.tasks import task_names
 
 HELP = "run the paper's tables end to end (demos, training, evaluation) with resumable cells"
 
 
 def add_arguments(p):
     p.add_argument("--preset", default="cpu", help="tiny | cpu | paper")
-    p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--tasks", nargs="*", default=None)
+    p.add_argument("--out", required=True, type=output_dir("a benchmark"))
+    p.add_argument("--tasks", nargs="*", default=None, help=" ".join(task_names()) + " (default: each table's own)")
     p.add_argument("--methods", nargs="*", default=None, help="method names (see README: act, dp, vitacmotor_base, ...)")
     p.add_argument("--tables", nargs="*", default=None, help="table1 table2 table3 table4 robustness")
-    p.add_argument("--episodes", type=int, default=15, help="evaluation episodes per cell")
-    p.add_argument("--steps", type=int, default=None, help="training steps per method (default: the preset's)")
-    p.add_argument("--demo-episodes", type=int, default=None, help="demos per task (default: the paper's counts)")
-    p.add_argument("--max-steps", type=int, default=None, help="evaluation episode length limit")
-    p.add_argument("--workers", type=int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
-    p.add_argument("--jobs", type=int, default=1,
+    p.add_argument("--episodes", type=positive_int, default=15, help="evaluation episodes per cell")
+    p.add_argument("--steps", type=positive_int, default=None, help="training steps per method (default: the preset's)")
+    p.add_argument("--demo-episodes", type=positive_int, default=None, help="demos per task (default: the paper's counts)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length limit")
+    p.add_argument("--workers", type=positive_int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
+    p.add_argument("--jobs", type=positive_int, default=1,
                    help="training/evaluation cells run at once, each in its own process on cores/jobs threads "
                         "(2 on a 2-core machine: about twice the throughput; README)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--report-only", action="store_true",
                    help="only rebuild the tables from the finished cells in --out (implies --resume)")

@@ -2,21 +2,23 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+
+from vitacbullet.commands import check_names, nonneg_int, output_dir, positive_int
+from vitacbullet.tasks import task_names
 
 HELP = "record expert demonstrations (torchrl collectors) into DIR/data + DIR/meta.json"
 
 
 def add_arguments(p):
-    p.add_argument("--task", required=True, help="tube_collection | lightbulb_insertion | whiteboard_erasing | pencil_sharpening")
-    p.add_argument("--episodes", type=int, default=None, help="successful episodes to keep (default: the paper's count)")
-    p.add_argument("--out", required=True, type=Path, help="dataset directory")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="collector worker processes")
+    p.add_argument("--task", required=True, help=" | ".join(task_names()))
+    p.add_argument("--episodes", type=positive_int, default=None, help="successful episodes to keep (default: the paper's count)")
+    p.add_argument("--out", required=True, type=output_dir("a demo recording"), help="dataset directory")
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--workers", type=positive_int, default=1, help="collector worker processes")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording in --out")
     p.add_argument("--flows", action="store_true", help="also store cumulative/transient flows (for the cumulative ablation)")
-    p.add_argument("--camera-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
-    p.add_argument("--tactile-hw", type=int, nargs=2, default=None, metavar=("H", "W"))
+    p.add_argument("--camera-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))
+    p.add_argument("--tactile-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))
     p.add_argument("--lighting", default="none", help="lighting randomization during recording")
     p.add_argument("--action-noise", type=float, default=0.0, metavar="RAD",
                    help="DART-style noise injection: perturb the executed joint targets by correlated noise of "
@@ -63,11 +65,10 @@ def parse_expert_options(items) -> dict:
 
 
 def run(args) -> int:
-    from vitacbullet.data.demos import DEFAULT_EPISODES, DemoRecorder
-    from vitacbullet.tasks import task_class
+    from vitacbullet.data.demos import DemoRecorder, default_episodes
 
-    task_class(args.task)
-    n = args.episodes or DEFAULT_EPISODES[args.task]
+    check_names(args)  # the lighting mode is otherwise first read by a worker, after --out is made
+    n = default_episodes(args.task) if args.episodes is None else args.episodes
     rec = DemoRecorder(args.task, n, args.out, seed=args.seed, workers=args.workers, resume=args.resume,
                        flows=args.flows, env_kwargs=env_kwargs_from(args), progress=not args.no_progress)
     meta = rec.run()

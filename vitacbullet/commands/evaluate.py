@@ -2,27 +2,29 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+
+from vitacbullet.commands import check_names, finite_float, input_path, nonneg_int, output_dir, positive_int
 
 HELP = "evaluate a checkpoint in its task: results.json / results.md with per-stage success, MP4 videos"
 
 
 def add_arguments(p):
-    p.add_argument("--checkpoint", required=True, type=Path, help="run or checkpoint directory (from `train`)")
-    p.add_argument("--episodes", type=int, default=15)
-    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--checkpoint", required=True, type=input_path("checkpoint", "folder"),
+                   help="run or checkpoint directory (from `train`)")
+    p.add_argument("--episodes", type=positive_int, default=15)
+    p.add_argument("--out", required=True, type=output_dir("an evaluation"))
     p.add_argument("--lighting", default="none", help="none | uniform | nonuniform | temporal")
     p.add_argument("--variation", default="none", help="none | object")
-    p.add_argument("--video", type=int, default=0, metavar="K", help="write MP4s of the first K episodes")
-    p.add_argument("--workers", type=int, default=1, help="env processes (torchrl ParallelEnv)")
-    p.add_argument("--seed", type=int, default=0, help="selects the fixed list of episode seeds")
+    p.add_argument("--video", type=nonneg_int, default=0, metavar="K", help="write MP4s of the first K episodes")
+    p.add_argument("--workers", type=positive_int, default=1, help="env processes (torchrl ParallelEnv)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="selects the fixed list of episode seeds")
     p.add_argument("--task", default=None, help="defaults to the checkpoint's task; another one is an error")
-    p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's)")
     p.add_argument("--executor", default=None, choices=("queue", "ensemble"),
                    help="how chunks are executed: temporal ensembling, or a queue of --n-action-steps actions "
                         "(default: the checkpoint's config)")
-    p.add_argument("--n-action-steps", type=int, default=None, help="actions run from each chunk with --executor queue")
-    p.add_argument("--ensemble-coeff", type=float, default=None, metavar="C",
+    p.add_argument("--n-action-steps", type=positive_int, default=None, help="actions run from each chunk with --executor queue")
+    p.add_argument("--ensemble-coeff", type=finite_float, default=None, metavar="C",
                    help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
                         "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
@@ -32,6 +34,7 @@ def add_arguments(p):
 def run(args) -> int:
     from vitacbullet.evaluation.rollout import evaluate
 
+    check_names(args)
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,

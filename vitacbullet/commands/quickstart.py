@@ -6,18 +6,19 @@ paths of a video and a plot. It is the benchmark machinery (resumable cells) on 
 """
 from __future__ import annotations
 
-from pathlib import Path
+from vitacbullet.commands import output_dir, positive_int
 
 HELP = "small end-to-end run: demos -> train vitacmotor and act (cpu preset) -> evaluate -> table, video, plot"
 
 
 def add_arguments(p):
-    p.add_argument("--out", type=Path, default=Path("runs/quickstart"))
-    p.add_argument("--demos", type=int, default=8, help="expert demonstrations to record")
-    p.add_argument("--steps", type=int, default=1000, help="training steps per policy")
-    p.add_argument("--episodes", type=int, default=5, help="evaluation episodes per policy")
-    p.add_argument("--workers", type=int, default=2, help="env processes for the demos")
-    p.add_argument("--jobs", type=int, default=2,
+    # a str default, so that argparse checks it like a given --out
+    p.add_argument("--out", type=output_dir("the quickstart"), default="runs/quickstart")
+    p.add_argument("--demos", type=positive_int, default=8, help="expert demonstrations to record")
+    p.add_argument("--steps", type=positive_int, default=1000, help="training steps per policy")
+    p.add_argument("--episodes", type=positive_int, default=5, help="evaluation episodes per policy")
+    p.add_argument("--workers", type=positive_int, default=2, help="env processes for the demos")
+    p.add_argument("--jobs", type=positive_int, default=2,
                    help="cells run side by side: both trainings, then each evaluation as its training ends (cores/jobs threads each)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart in --out")
     p.add_argument("--no-progress", action="store_true")

@@ -1,24 +1,24 @@
 """``vitacbullet snapshot``: a PNG of both gel sensor kinds under the same press (from the ProbeRig)."""
 from __future__ import annotations
 
-from pathlib import Path
-
+from vitacbullet.commands import check_names, finite_float, nonneg_int, output_file
 from vitacbullet.tactile.panels import tactile_panels  # noqa: F401  (reused by other commands)
+from vitacbullet.tasks import task_names
 
 HELP = ("write a PNG of the dense and sparse tactile sensors under the same press (image, indentation, marker "
         "field), beside a third-view frame of a task")
 
 
 def add_arguments(p):
-    p.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    p.add_argument("--out", required=True, type=output_file("snapshot", ".png"), help="PNG file to write")
     p.add_argument("--shape", default="sphere", help="indenter: sphere, cylinder, box or ring (default sphere)")
     p.add_argument("--force", type=float, default=6.0, help="normal force in N (default 6)")
-    p.add_argument("--slide", type=float, default=0.0015,
+    p.add_argument("--slide", type=finite_float, default=0.0015,
                    help="slide along +x after pressing, in m, to show shear (default 0.0015; 0 = none)")
-    p.add_argument("--seed", type=int, default=0, help="marker pattern / noise seed (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="marker pattern / noise seed (default 0)")
     p.add_argument("--scale", type=int, default=2, help="pixel upscaling of the panels (default 2)")
-    p.add_argument("--scene", default="whiteboard_erasing", help="task whose third view is shown ('none' to omit)")
-    p.add_argument("--scene-steps", type=int, default=60, help="expert steps before the third-view frame")
+    p.add_argument("--scene", default="whiteboard_erasing", help=" | ".join(task_names()) + ": the task whose third view is shown ('none' to omit)")
+    p.add_argument("--scene-steps", type=nonneg_int, default=60, help="expert steps before the third-view frame")
 
 
 def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
@@ -38,17 +38,17 @@ def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
 
 
 def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
-    """The last ProbeRig frame of press -> hold -> slide for each sensor preset, keyed by preset."""
-    from vitacbullet.schema import SENSOR_PRESETS
+    """The last ProbeRig frame of press -> hold -> slide for each sensor kind, keyed by kind."""
+    from vitacbullet.schema import SENSOR_KINDS
     from vitacbullet.sim.probe import ProbeRig
 
     script = [("press", force, 0.5), ("hold", 0.1)]
     if slide:
         script.append(("slide", slide, 0.0, 0.3))
     frames = {}
-    for preset in SENSOR_PRESETS:
-        with ProbeRig(preset=preset, shape=shape, seed=seed) as rig:
-            frames[preset] = rig.run(script)[-1]
+    for kind in SENSOR_KINDS:
+        with ProbeRig(kind=kind, shape=shape, seed=seed) as rig:
+            frames[kind] = rig.run(script)[-1]
     return frames
 
 
@@ -65,8 +65,7 @@ def run(args) -> int:
         raise VitacError(f"--force {args.force} must be in (0, 20] N")
     if not 1 <= args.scale <= 8:
         raise VitacError(f"--scale {args.scale} must be between 1 and 8")
-    if args.out.suffix.lower() != ".png":
-        raise VitacError(f"--out {args.out} must end in .png")
+    check_names(args)
     frames = press_frames(args.shape, args.force, args.slide, args.seed)
     img = tactile_panels(frames, scale=args.scale)
     if args.scene != "none":

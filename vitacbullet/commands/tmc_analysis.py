@@ -1,15 +1,16 @@
 """``vitacbullet tmc-analysis --out DIR``: the paper's Fig. 2 in simulation (see vitacbullet.diagnostics.fig2)."""
 from __future__ import annotations
 
-from pathlib import Path
+from vitacbullet.commands import output_dir
 
 HELP = "reproduce the paper's TMC analysis (Fig. 2) with the probe rig: figures and DIR/metrics.json"
 
 
 def add_arguments(p):
-    p.add_argument("--out", required=True, type=Path, help="output directory (figures + metrics.json)")
+    p.add_argument("--out", required=True, type=output_dir("tmc-analysis"),
+                   help="output directory (figures + metrics.json)")
     p.add_argument("--sensor", choices=("dense", "sparse"), action="append", default=None,
-                   help="sensor preset; repeat for several (default: both)")
+                   help="sensor kind; repeat for several (default: both)")
     p.add_argument("--quick", action="store_true", help="3 episodes per sensor instead of 30 (smoke test)")
 
 
@@ -19,12 +20,9 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from vitacbullet.diagnostics import fig2
-    from vitacbullet.errors import VitacError
     from vitacbullet.io import write_json_atomic
     from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS
 
-    if args.out.exists() and not args.out.is_dir():
-        raise VitacError(f"--out {args.out} is a file; give a directory")
     args.out.mkdir(parents=True, exist_ok=True)
     sensors = args.sensor or ["dense", "sparse"]
     n = sum(len(fig2.episode_specs(s)) for s in ((fig2.QUICK_TRAIN, fig2.QUICK_TEST) if args.quick

@@ -11,24 +11,27 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from vitacbullet.commands import input_path, nonneg_int, output_file, positive_float, positive_int
+
 HELP = "render raw | cumulative | transient | TMC panels from a tactile video into an MP4"
 
 
 def add_arguments(p):
-    p.add_argument("input", type=Path, help="tactile video (anything ffmpeg reads: mp4, avi, mov, ...)")
-    p.add_argument("--out", required=True, type=Path, help="output MP4 (H.264)")
-    p.add_argument("--reference-frame", type=int, default=0, metavar="K",
+    p.add_argument("input", type=input_path("video", "file"),
+                   help="tactile video (anything ffmpeg reads: mp4, avi, mov, ...)")
+    p.add_argument("--out", required=True, type=output_file("tmc-video", ".mp4"), help="output MP4 (H.264)")
+    p.add_argument("--reference-frame", type=nonneg_int, default=0, metavar="K",
                    help="index of the no-contact frame T0 (default 0)")
     p.add_argument("--flow-style", choices=("hsv", "arrows"), default="hsv",
                    help="flow as an HSV colour wheel (hue = direction) or as arrows (default hsv)")
-    p.add_argument("--flow-scale", type=float, default=None,
+    p.add_argument("--flow-scale", type=positive_float, default=None,
                    help="px of flow at full brightness for both flow panels (default: robust, per panel)")
-    p.add_argument("--tmc-scale", type=float, default=None,
+    p.add_argument("--tmc-scale", type=positive_float, default=None,
                    help="|TMC| (px²) at full colour (default: robust, 99.5th percentile over the video)")
     p.add_argument("--dis", choices=("default", "paper"), default="default",
                    help="DIS settings: 'paper' = Table 5 exactly, 'default' = finest scale 1 (see vitacbullet.tmc)")
-    p.add_argument("--fps", type=float, default=None, help="output frame rate (default: the input's)")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--fps", type=positive_float, default=None, help="output frame rate (default: the input's)")
+    p.add_argument("--max-frames", type=positive_int, default=None, help="stop after this many frames")
 
 
 class _Video:
@@ -100,10 +103,6 @@ def run(args) -> int:
     from vitacbullet.io import write_json_atomic
     from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC
 
-    if args.out.suffix.lower() != ".mp4":
-        raise VitacError(f"--out {args.out} must end in .mp4")
-    if args.reference_frame < 0:
-        raise VitacError(f"--reference-frame {args.reference_frame} must be >= 0")
     video = _Video(args.input)
     tmc = TMC(dis=PAPER_DIS if args.dis == "paper" else DEFAULT_DIS)
 

@@ -2,26 +2,29 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+
+from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_int
 
 HELP = "train a policy (act, act_t, tactile_act, vitacmotor, dp, policy_consensus) on a demo dataset"
 
 
 def add_arguments(p):
-    from vitacbullet.schema import FUSIONS, POLICIES, TACTILE_REPRS
+    from vitacbullet.algorithms import policy_names
+    from vitacbullet.schema import FUSIONS, TACTILE_REPRS
 
-    p.add_argument("--policy", required=True, help=f"one of: {', '.join(POLICIES)}")
-    p.add_argument("--data", required=True, type=Path, help="dataset directory (from `vitacbullet demos`)")
-    p.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
+    p.add_argument("--policy", required=True, help=f"one of: {', '.join(policy_names())}")
+    p.add_argument("--data", required=True, type=input_path("dataset", "folder"),
+                   help="dataset directory (from `vitacbullet demos`)")
+    p.add_argument("--out", required=True, type=output_dir("a training"), help="run directory (checkpoints, logs)")
     p.add_argument("--preset", default="cpu", help="tiny | cpu | paper (default: cpu)")
-    p.add_argument("--steps", type=int, default=None, help="total optimizer steps (default: the preset's)")
+    p.add_argument("--steps", type=positive_int, default=None, help="total optimizer steps (default: the preset's)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out bit-exactly")
     p.add_argument("--fusion", default=None, help=f"vitacmotor fusion ablation: {' | '.join(FUSIONS)}")
     p.add_argument("--tactile-repr", default=None, help=f"tactile representation: {' | '.join(TACTILE_REPRS)}")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a preset entry, e.g. --set chunk_size=20 --set lr=3e-4 (repeatable)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu", help="cpu | cuda")
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -40,12 +43,31 @@ def parse_sets(items) -> dict:
     return out
 
 
+def check_device(name: str) -> None:
+    """Refuse a device torch cannot train on here, before the dataset is loaded."""
+    import torch
+
+    from vitacbullet.errors import VitacError
+
+    try:
+        dev = torch.device(name)
+    except RuntimeError:
+        dev = None
+    if dev is None or dev.type not in ("cpu", "cuda"):
+        raise VitacError(f"unknown --device {name!r}; choose cpu, cuda or cuda:N")
+    if dev.type == "cuda" and (dev.index or 0) >= torch.cuda.device_count():
+        raise VitacError(f"--device {name}: torch sees {torch.cuda.device_count()} CUDA GPU(s) here; "
+                         "use --device cpu or another GPU index")
+
+
 def run(args) -> int:
     from vitacbullet.training.loop import train
     from vitacbullet.errors import check_choice
-    from vitacbullet.schema import FUSIONS, POLICIES, TACTILE_REPRS
+    from vitacbullet.algorithms import policy_names
+    from vitacbullet.schema import FUSIONS, TACTILE_REPRS
 
-    check_choice("policy", args.policy, POLICIES)
+    check_choice("policy", args.policy, policy_names())
+    check_device(args.device)
     options = parse_sets(args.set)
     if args.fusion is not None:
         check_choice("fusion", args.fusion, FUSIONS)

@@ -1,19 +1,21 @@
 """``vitacbullet view``: one expert episode as an MP4 (third view | wrist | tactile | TMC, side by side)."""
 from __future__ import annotations
 
-from pathlib import Path
+from vitacbullet.commands import check_names, nonneg_int, output_file, positive_int
+from vitacbullet.tasks import task_names
 
 HELP = "render one scripted-expert episode to MP4: cameras, both tactile images and both TMC maps"
 
 
 def add_arguments(p):
-    p.add_argument("--task", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, type=Path, help="FILE.mp4")
+    p.add_argument("--task", required=True, help=" | ".join(task_names()))
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--out", required=True, type=output_file("the episode video", ".mp4"), help="FILE.mp4")
     p.add_argument("--lighting", default="none")
     p.add_argument("--variation", default="none")
-    p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--png", type=Path, default=None, help="also save a mid-episode frame as PNG")
+    p.add_argument("--max-steps", type=positive_int, default=None)
+    p.add_argument("--png", type=output_file("the frame", ".png", flag="--png"), default=None,
+                   help="also save a mid-episode frame as PNG")
 
 
 def run(args) -> int:
@@ -23,13 +25,11 @@ def run(args) -> int:
     from vitacbullet.envs import make_env
     from vitacbullet.envs.expert import ExpertPolicy
     from vitacbullet.evaluation.frames import compose_frame
-    from vitacbullet.errors import VitacError
     from vitacbullet.io import write_png_atomic
     from vitacbullet.tasks import failure_names
     from vitacbullet.evaluation.video import write_mp4
 
-    if args.out.suffix.lower() != ".mp4":
-        raise VitacError(f"--out {args.out} must end in .mp4")
+    check_names(args)
     env = make_env(args.task, tmc=True, expert=True, lighting=args.lighting, variation=args.variation,
                    max_steps=args.max_steps)
     names = failure_names(args.task)

@@ -18,6 +18,7 @@ import torch
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
+from vitacbullet.tactile.config import check_sensor_revision
 
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
 
@@ -111,6 +112,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     tcls = task_class(task)
     check_task_revision(task, cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
                         "train it again on demos of this version")
+    check_sensor_revision(cfg.get("data", {}).get("sensor_revision"), f"checkpoint {checkpoint}",
+                          "train it again on demos of this version")
     out = Path(out)
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
                 "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
@@ -167,7 +170,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 def _ensemble_setting(cfg) -> dict:
     """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
     option existed still match on --resume)."""
-    from vitacbullet.algorithms.act.configuration_act import ENSEMBLE_COEFF
+    from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
 
     coeff = cfg.get("ensemble_coeff", ENSEMBLE_COEFF)
     return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != ENSEMBLE_COEFF else {}
