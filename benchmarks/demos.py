@@ -9,10 +9,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from vitacbullet.data.demos import DemoRecorder
+
 
 def run(quick: bool = False) -> dict:
-    from vitacbullet.data.demos import DemoRecorder
-
     episodes = 2 if quick else 4
     out = {}
     with tempfile.TemporaryDirectory() as d:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
+from vitacbullet.envs.base import VitacEnv
 
 
 def _episode_actions(env, seed, steps):
@@ -24,8 +24,6 @@ def _episode_actions(env, seed, steps):
 
 
 def run(quick: bool = False) -> dict:
-    from vitacbullet.envs.base import VitacEnv
-
     steps = 60 if quick else 240
     env = VitacEnv("whiteboard_erasing", expert=True)
     try:

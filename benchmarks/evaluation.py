@@ -15,12 +15,13 @@ import tempfile
 import time
 from pathlib import Path
 
+from vitacbullet.data.synthetic import write_synthetic_dataset
+from vitacbullet.evaluation.rollout import evaluate
+from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.training.loop import train
+
 
 def _checkpoint(tmp: Path) -> Path:
-    from vitacbullet.training.loop import train
-    from vitacbullet.data.synthetic import write_synthetic_dataset
-    from vitacbullet.io import read_json, write_json_atomic
-
     data = write_synthetic_dataset(tmp / "ds", episodes=2, steps=20, camera_hw=(64, 64), tactile_hw=(120, 160))
     meta = read_json(data / "meta.json", "dataset metadata")
     write_json_atomic(data / "meta.json", dict(meta, task="whiteboard_erasing"))  # evaluate it on a real task
@@ -31,8 +32,6 @@ def _checkpoint(tmp: Path) -> Path:
 def _evaluate(ckpt, out, workers: int, max_steps: int) -> tuple:
     """(env steps taken, start, end); module-level: the side-by-side case runs it in spawned
     processes, and its clock starts after the imports so that process start-up is not counted."""
-    from vitacbullet.evaluation.rollout import evaluate
-
     t0 = time.time()
     r = evaluate(ckpt, 2, out, workers=workers, max_steps=max_steps, progress=False)
     return sum(e["steps"] for e in r["per_episode"]), t0, time.time()

@@ -10,10 +10,14 @@ import statistics
 import tempfile
 import time
 
+import torch
+
+from vitacbullet.algorithms import policy_class, policy_names
+from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
+from vitacbullet.data.synthetic import write_synthetic_dataset
+
 
 def _variants():
-    from vitacbullet.algorithms import policy_names
-
     out = [("act", {}), ("act_t", {}), ("tactile_act", {}), ("vitacmotor", {}),
            ("vitacmotor_concat", {"fusion": "concat"}), ("vitacmotor_cross_attn", {"fusion": "cross_attn"})]
     out += [(n, {}) for n in ("dp", "policy_consensus") if n in policy_names()]
@@ -22,12 +26,6 @@ def _variants():
 
 def run(quick: bool = False) -> dict:
     """Policies are built first and timed round-robin, so load drift on a shared machine hits all alike."""
-    import torch
-
-    from vitacbullet.algorithms import policy_class
-    from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
-    from vitacbullet.data.synthetic import write_synthetic_dataset
-
     torch.set_num_threads(1)
     reps = 3 if quick else 10
     steps, predicts, skipped = {}, {}, []
@@ -74,10 +72,6 @@ def _time_ms(fn) -> float:
 
 
 def _train_step(policy, td):
-    import torch
-
-    from vitacbullet.data.dataset import BatchSpec, ChunkSampler
-
     hp = policy.config["train"]
     sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
                            torch.Generator().manual_seed(0))

@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from vitacbullet.schema import SENSOR_KINDS, TACTILE_HW
+from vitacbullet.sim.probe import ProbeRig
 
 
 def _time_reads(sensor, n):
@@ -22,8 +23,6 @@ def _time_reads(sensor, n):
 
 
 def run(quick: bool = False) -> dict:
-    from vitacbullet.sim.probe import ProbeRig
-
     n = 30 if quick else 300
     fps, breakdown, fps_flat = {}, {}, {}
     for kind in SENSOR_KINDS:

@@ -34,15 +34,25 @@ almost no example of a yaw search.
 from __future__ import annotations
 
 import argparse
+import tempfile
+from collections import defaultdict
 
 import numpy as np
 
+from vitacbullet.data.dataset import load_dataset
+from vitacbullet.diagnostics import print_json
 from vitacbullet.diagnostics.angles import circular_correlation, wrap_deg
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.evaluation.results import read_results
+from vitacbullet.evaluation.rollout import evaluate
+from vitacbullet.tasks import check_task_revision
+from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, F_BACKOFF, NOT_IN
+from vitacbullet.training.checkpoint import read_config, resolve_checkpoint
+
 
 def initial_yaw_errors(task: str, seeds, lighting: str = "none", variation: str = "none") -> list:
     """The yaw error (degrees) each seed's scene starts with, from resets of the task's env."""
-    from vitacbullet.envs.base import VitacEnv
-
     env = VitacEnv(task, lighting=lighting, variation=variation, camera_hw=(16, 16), tactile_hw=(18, 24))
     try:
         return [float(np.degrees(env.reset(seed=int(s))[1]["privileged"]["yaw_error"])) for s in seeds]
@@ -51,11 +61,6 @@ def initial_yaw_errors(task: str, seeds, lighting: str = "none", variation: str 
 
 
 def bulb_yaw(paths) -> list:
-    from vitacbullet.evaluation.rollout import read_results
-    from vitacbullet.errors import VitacError
-    from vitacbullet.tasks import check_task_revision
-    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG
-
     rows = []
     for path in paths:
         r = read_results(path)
@@ -91,8 +96,6 @@ def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
     """Per episode: the yaw error (degrees) at the first touch of the socket, and the expert's back-offs
     (onsets of a push-back above F_BACKOFF with the plug less than 2 mm in, the expert's own search
     trigger). Arrays are per frame, frames in episode order (a demo dataset's privileged entries)."""
-    from vitacbullet.tasks.lightbulb_insertion import ALIGN_YAW_DEG, F_BACKOFF, NOT_IN
-
     n = len(episode)
     episode, f, d, y = (np.asarray(x, float).reshape(n, -1)[:, 0] for x in (episode, socket_force, depth, yaw_error))
     rows = []
@@ -121,9 +124,6 @@ def socket_contacts(episode, socket_force, depth, yaw_error) -> dict:
 
 def demo_contacts(data) -> dict:
     """``socket_contacts`` of a lightbulb demo dataset's privileged entries."""
-    from vitacbullet.data.dataset import load_dataset
-    from vitacbullet.errors import VitacError
-
     td, meta = load_dataset(data)
     need = ("socket_force", "insertion_depth", "yaw_error")
     if meta.get("task") != "lightbulb_insertion" or any(("privileged", k) not in td.keys(True) for k in need):
@@ -155,13 +155,6 @@ def wrist_trace(checkpoint, episodes: int = 6, every: int = 20, max_steps: int |
     ``evaluate`` itself (same seeds, policy noise and checks; ``executor``/``n_action_steps``/
     ``ensemble_coeff`` as in ``vitacbullet eval``), with a hook that records the wrist and the socket's
     push-back."""
-    import tempfile
-    from collections import defaultdict
-
-    from vitacbullet.training.checkpoint import read_config, resolve_checkpoint
-    from vitacbullet.evaluation.rollout import evaluate
-    from vitacbullet.errors import VitacError
-
     task = read_config(resolve_checkpoint(checkpoint)).get("task")  # the config only: evaluate loads the policy
     if task != "lightbulb_insertion":
         raise VitacError(f"{checkpoint} was trained on {task!r}; --trace needs a lightbulb_insertion checkpoint")
@@ -209,7 +202,6 @@ def cue_frames(out, seed: int = 0, steps=(40, 120), resolutions=(64, 224)) -> st
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vitacbullet.envs.base import VitacEnv
 
     shots = {}
     for px in resolutions:
@@ -254,11 +246,8 @@ def main(argv=None) -> int:
     p.add_argument("--demos", default=None, metavar="DEMOS", help="report how the demos met the socket")
     p.add_argument("--out", default=None, help="write the --trace or --demos result to this JSON file")
     a = p.parse_args(argv)
-    from vitacbullet.errors import VitacError, run_script
 
     def report():
-        from vitacbullet.diagnostics import print_json
-
         if not a.results and not a.frames and not a.trace and not a.demos:
             raise VitacError("nothing to do: pass lightbulb results.json files, --frames OUT.png, --trace RUN "
                              "and/or --demos DEMOS")

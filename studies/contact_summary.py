@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import argparse
 
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import run_script
+from vitacbullet.evaluation.results import read_results
+from vitacbullet.tasks.whiteboard_erasing import F_MAX
+
 TOUCH_N = 0.6  # N: a peak board force below this counts as never touching (felt contact noise is below it)
 
 
 def contact_summary(paths, board_heights: bool = False) -> list:
-    from vitacbullet.evaluation.rollout import read_results
-    from vitacbullet.tasks.whiteboard_erasing import F_MAX
-
     rows, env = [], None
     try:
         for path in paths:
@@ -30,7 +32,6 @@ def contact_summary(paths, board_heights: bool = False) -> list:
                    "mean_erased_fraction": round(sum(e["final"]["erased_fraction"] for e in eps) / len(eps), 3)}
             if board_heights and never:
                 if env is None:
-                    from vitacbullet.envs.base import VitacEnv
                     env = VitacEnv(r["task"], camera_hw=(16, 16), tactile_hw=(18, 24))
                 dz = []
                 for e in never:
@@ -49,7 +50,6 @@ def main(argv=None) -> int:
     p.add_argument("results", nargs="+")
     p.add_argument("--board-heights", action="store_true")
     a = p.parse_args(argv)
-    from vitacbullet.errors import run_script
 
     def report():
         for row in contact_summary(a.results, a.board_heights):

@@ -38,10 +38,18 @@ the pencil away, so a demo dataset counts none; every such step of a policy's is
 from __future__ import annotations
 
 import argparse
+import tempfile
+from collections import defaultdict
 
 import numpy as np
 
+from vitacbullet.data.dataset import load_dataset
+from vitacbullet.diagnostics import print_json
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.schema import ARM_DOF
+from vitacbullet.tasks.pencil_sharpening import F_SHARP, F_SHARP_MAX, FUNNEL, HOLE, PENCIL
+from vitacbullet.training.checkpoint import read_config, resolve_checkpoint
 
 AIM_RADIUS = 0.03  # m: how near the hole a held tip counts as going for it
 GRIPPER = ARM_DOF  # the gripper's index in the action (its target opening) and in the proprio (its opening)
@@ -87,8 +95,6 @@ def furthest_stage(contact, tip, hole, blade, progress, sharpened: bool | None =
     ``progress`` (T,) in [0, 1]. ``sharpened``: the episode's own insert_sharpening flag, where known; it
     decides, because the recorded progress is float32: the task's 30th step of 1/30 sums to 0.99999...,
     short of its 1.0 (a 31st qualifying step completes it), which float32 rounds up to 1.0."""
-    from vitacbullet.tasks.pencil_sharpening import F_SHARP, F_SHARP_MAX, FUNNEL, HOLE, PENCIL
-
     contact, tip, hole = np.asarray(contact, bool), np.asarray(tip, float), np.asarray(hole, float)
     blade, progress = np.asarray(blade, float), np.asarray(progress, float)
     if (progress.max(initial=0.0) >= 1.0) if sharpened is None else sharpened:
@@ -166,9 +172,6 @@ def aim_follows_start(starts, aims, holes) -> dict:
 
 def demo_aims(data) -> dict:
     """``aim_follows_hole`` of the expert's episodes in a pencil demo dataset."""
-    from vitacbullet.data.dataset import load_dataset
-    from vitacbullet.errors import VitacError
-
     td, meta = load_dataset(data)
     if meta.get("task") != "pencil_sharpening":
         raise VitacError(f"{data} holds {meta.get('task')!r} demos; --demos needs a pencil_sharpening dataset")
@@ -191,14 +194,6 @@ def _grip_totals(grips) -> dict:
 
 
 def pencil_trace(checkpoint, episodes: int = 15, max_steps: int | None = None) -> dict:
-    import tempfile
-    from collections import defaultdict
-
-    from vitacbullet.training.checkpoint import read_config, resolve_checkpoint
-    from vitacbullet.evaluation.rollout import evaluate
-    from vitacbullet.errors import VitacError
-    from vitacbullet.tasks.pencil_sharpening import HOLE
-
     task = read_config(resolve_checkpoint(checkpoint)).get("task")  # the config only: evaluate loads the policy
     if task != "pencil_sharpening":
         raise VitacError(f"{checkpoint} was trained on {task!r}; pencil_trace needs a pencil_sharpening checkpoint")
@@ -248,8 +243,6 @@ def main(argv=None) -> int:
     p.add_argument("--demos", action="store_true", help="RUN is a demo dataset: score its expert's aims")
     p.add_argument("--out", default=None, help="also write the result to this JSON file")
     a = p.parse_args(argv)
-    from vitacbullet.diagnostics import print_json
-    from vitacbullet.errors import run_script
 
     job = (lambda: demo_aims(a.checkpoint)) if a.demos else (lambda: pencil_trace(a.checkpoint, a.episodes))
     return run_script(lambda: print_json(job(), a.out), "pencil_trace")

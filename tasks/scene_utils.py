@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vitacbullet.sim.camera import Camera
 from vitacbullet.tactile.shapes import cylinder_mesh
 from vitacbullet.tasks.expert_utils import quat_mul
 
@@ -188,8 +189,6 @@ def pad_contacts(c, arm, body: int) -> dict:
 def set_third_view(rig, eye, target, fov: float = 50.0) -> None:
     """Give this task its own third-view placement. Called from a task's load(): the rig rebuilds its
     cameras on every reset before load() runs, so the replacement holds for every episode."""
-    from vitacbullet.sim.camera import Camera
-
     rig.third_view = dict(eye=tuple(eye), target=tuple(target))
     rig.cameras["third"] = Camera(rig.c, rig.camera_hw, fov=fov, eye=eye, target=target)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from vitacbullet.tasks.base import Task, register_task
-from vitacbullet.tasks.expert_utils import Mover, down_quat
+from vitacbullet.tasks.expert_utils import Mover
 from vitacbullet.tasks.scene_utils import pose_in_frame
 
 F_MIN, F_MAX = 1.0, 6.0  # N, the erasing window

@@ -4,7 +4,8 @@ import json
 import pytest
 import torch
 
-from vitacbullet.benchmark.cells import Benchmark, plan
+from vitacbullet.benchmark.cells import Benchmark
+from vitacbullet.benchmark.tables import plan
 from vitacbullet.errors import VitacError
 
 

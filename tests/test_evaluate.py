@@ -3,9 +3,9 @@ import json
 
 import pytest
 
+from vitacbullet.errors import VitacError
 from vitacbullet.evaluation.rollout import evaluate, results_markdown
 from vitacbullet.evaluation.stats import wilson_interval
-from vitacbullet.errors import VitacError
 from vitacbullet.io import read_json
 
 
@@ -94,8 +94,8 @@ def test_dp_outcomes_do_not_depend_on_the_worker_count(tiny_demos, tmp_path):
 
 
 def test_touch_sensitivity_sees_touch_only_where_a_policy_reads_it(tiny_demos, tiny_checkpoint, tmp_path):
-    from vitacbullet.training.loop import train
     from vitacbullet.diagnostics.touch_sensitivity import touch_sensitivity
+    from vitacbullet.training.loop import train
 
     run = tmp_path / "vm"
     train("vitacmotor", tiny_demos[0], run, preset="tiny", steps=2, progress=False)
@@ -138,8 +138,9 @@ def test_eval_refuses_another_layout_cleanly(tiny_checkpoint, tmp_path, monkeypa
 def test_paired_comparison_of_two_evaluations(tmp_path):
     """A constant per-episode shift gives exactly that difference and interval; episode order in the
     files does not matter; evaluations on other seeds are refused; the CLI prints the difference."""
-    from vitacbullet.evaluation.stats import compare_evals, paired_bootstrap
     from vitacbullet.cli import main
+    from vitacbullet.evaluation.results import compare_evals
+    from vitacbullet.evaluation.stats import paired_bootstrap
 
     base = [0.1, 0.5, 0.0, 0.9, 0.3]
 
@@ -169,8 +170,8 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
 def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos, tiny_checkpoint, tmp_path, monkeypatch):
     """After a task's scene changes (its ``revision`` bumped), training on its old demos and evaluating
     a checkpoint trained on them are one-line errors that say what to redo."""
-    from vitacbullet.training.loop import train
     from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing
+    from vitacbullet.training.loop import train
 
     assert tiny_demos[1]["task_revision"] == WhiteboardErasing.revision == 1
     monkeypatch.setattr(WhiteboardErasing, "revision", 2)
@@ -186,10 +187,10 @@ def test_action_fit_scores_a_perfect_and_a_motionless_policy(tmp_path, monkeypat
     r = 1 and no error on every moving dimension; one that holds still misses by the expert's motion."""
     import torch
 
-    import vitacbullet.training.checkpoint as ckpt
-    from vitacbullet.diagnostics.action_fit import action_fit
+    import vitacbullet.diagnostics as diagnostics
     from vitacbullet.data.dataset import load_dataset
     from vitacbullet.data.synthetic import write_synthetic_dataset
+    from vitacbullet.diagnostics.action_fit import action_fit
     from vitacbullet.schema import action_reference_index
 
     data = write_synthetic_dataset(tmp_path / "ds", episodes=10, steps=12, camera_hw=(8, 8), tactile_hw=(6, 8))
@@ -213,7 +214,7 @@ def test_action_fit_scores_a_perfect_and_a_motionless_policy(tmp_path, monkeypat
             return torch.stack(rows)
 
     for perfect in (True, False):
-        monkeypatch.setattr(ckpt, "load_policy", lambda _run, p=perfect: Stub(p))
+        monkeypatch.setattr(diagnostics, "load_policy", lambda _run, p=perfect: Stub(p))
         for at_step in (None, 0):
             r = action_fit("stub", data, at_step=at_step, val_fraction=0.3)
             assert r["episodes"] == 3 and r["horizon"] == 5

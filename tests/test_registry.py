@@ -8,11 +8,10 @@ import textwrap
 import gymnasium as gym
 import pytest
 import torch
+from conftest import DEMO_KW
 
 from vitacbullet.errors import VitacError
 from vitacbullet.tasks import Task, base, register_task, stage_label, task_class, task_names
-
-from conftest import DEMO_KW
 
 PAPER_TASKS = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
 
@@ -88,7 +87,7 @@ def toy_task(tmp_path):
 
 
 def test_the_four_tasks_register_in_the_benchmark_order():
-    from vitacbullet.benchmark.cells import TABLES
+    from vitacbullet.benchmark.tables import TABLES
 
     assert task_names() == PAPER_TASKS == TABLES["table1"]["tasks"]
     assert [task_class(n).default_demos for n in PAPER_TASKS] == [35, 60, 50, 40]  # the paper's Table 1

@@ -1,9 +1,9 @@
 """The ``vitacbullet`` command line.
 
 Each sub-command lives in its own module ``vitacbullet.commands.<name>`` that defines
-``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. Modules are imported only
-when their command runs, so ``vitacbullet --help`` stays fast and one broken command cannot
-break the others.
+``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``. A command line imports only
+its own command's module (``vitacbullet --help`` imports them all to list them), so one broken command
+cannot break the others.
 
 Bad input ends in one line on stderr, ``vitacbullet <command>: error: ...``, and exit status 2: a
 VitacError from the command, or a usage error from parsing (the argument types in

@@ -5,6 +5,7 @@ message that names the problem and the fix. The CLI prints it as one line, witho
 """
 from __future__ import annotations
 
+import sys
 from typing import Iterable
 
 
@@ -21,8 +22,6 @@ def check_choice(what: str, value, allowed: Iterable) -> None:
 
 def run_script(fn, prog: str) -> int:
     """Run a module's ``main`` body: a VitacError becomes one line on stderr and exit status 2."""
-    import sys
-
     try:
         return int(fn() or 0)
     except VitacError as e:

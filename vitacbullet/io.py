@@ -11,6 +11,9 @@ import os
 import tempfile
 from pathlib import Path
 
+import cv2
+import numpy as np
+
 from vitacbullet.errors import VitacError
 
 
@@ -39,9 +42,6 @@ def write_bytes_atomic(path, data: bytes) -> None:
 
 def write_png_atomic(path, rgb) -> None:
     """Write an RGB uint8 image (H, W, 3) as a PNG, atomically."""
-    import cv2
-    import numpy as np
-
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb)[..., ::-1]))
     if not ok:
         raise ValueError(f"could not encode a PNG for {path}")

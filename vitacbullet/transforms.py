@@ -19,7 +19,8 @@ from torchrl.envs import ObservationTransform, Transform
 
 from vitacbullet.errors import VitacError
 from vitacbullet.schema import CAMERAS, PADS
-from vitacbullet.tmc import TMC, TMCTracker, DEFAULT_DIS, DISParams, Preprocess, episode_starts_from_done, tmc_episode
+from vitacbullet.tmc import (DEFAULT_DIS, TMC, DISParams, Preprocess, TMCOutput, TMCTracker, episode_starts_from_done,
+                             tmc_episode)
 
 FLOW_KINDS = ("cumulative", "transient")
 
@@ -143,8 +144,6 @@ class TactileMotionCorrelation(Transform):
 
 def _time_last(out, batch_dims: int):
     """Move time from dim 0 back to the TensorDict's last batch dim."""
-    from vitacbullet.tmc import TMCOutput
-
     mv = lambda v: None if v is None else np.ascontiguousarray(np.moveaxis(v, 0, batch_dims - 1))
     return TMCOutput(mv(out.tmc), mv(out.cumulative), mv(out.transient))
 

@@ -18,6 +18,7 @@ from vitacbullet.algorithms.consensus.configuration_consensus import ConsensusCo
 from vitacbullet.algorithms.diffusion.configuration_diffusion import DiffusionConfig
 from vitacbullet.algorithms.diffusion.modeling_diffusion import DiffusionNet, DiffusionPolicy, DiffusionPolicyBase
 from vitacbullet.errors import VitacError
+from vitacbullet.training import checkpoint
 
 # Fields composed experts must agree on (shared sampler, horizons, preprocessing, action space).
 SHARED_FIELDS = ("n_obs_steps", "horizon", "n_action_steps", "num_train_steps", "beta_schedule", "prediction",
@@ -142,7 +143,6 @@ def _load_expert(e) -> DiffusionPolicy:
     if isinstance(e, DiffusionPolicyBase):
         raise VitacError(f"compose takes dp experts, got {e.name!r}")
     # the checkpoint format belongs to the training package, which imports the policies: cut on purpose
-    from vitacbullet.training import checkpoint
 
     policy = checkpoint.load_policy(e)
     if not isinstance(policy, DiffusionPolicy):

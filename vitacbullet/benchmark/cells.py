@@ -15,54 +15,24 @@ two cells side by side do about twice the work (docs/results_log.md, entry 14).
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
+import multiprocessing as mp
 import os
 import time
 from pathlib import Path
 
+import torch
+
+from vitacbullet.benchmark.report import write_report
+from vitacbullet.benchmark.tables import METHODS, TABLES, plan
+from vitacbullet.data.demos import DemoRecorder, default_episodes
+from vitacbullet.envs.base import check_expert_options
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
-from vitacbullet.tasks import check_task_revision, task_class, task_names
-
-# Table 1's tasks: the paper's four, in the registry's order (tasks.task_names())
-PAPER_TASKS = ("tube_collection", "lightbulb_insertion", "whiteboard_erasing", "pencil_sharpening")
-ABLATION_TASKS = ("whiteboard_erasing", "tube_collection")
-NOMINAL = ("none", "none")  # (lighting, variation) of Table 1's cells
-
-# method name -> (policy, options). Names are what tables and --methods use.
-METHODS = {
-    "act": ("act", {}),
-    "dp": ("dp", {}),
-    "act_t": ("act_t", {}),
-    "policy_consensus": ("policy_consensus", {}),
-    "tactile_act": ("tactile_act", {}),
-    "vitacmotor": ("vitacmotor", {}),  # TMC + MoT
-    "vitacmotor_base": ("vitacmotor", {"tactile_repr": "raw", "fusion": "concat"}),
-    "vitacmotor_tmc": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "concat"}),
-    "vitacmotor_mot": ("vitacmotor", {"tactile_repr": "raw", "fusion": "mot"}),
-    "vitacmotor_cross_attn": ("vitacmotor", {"tactile_repr": "tmc", "fusion": "cross_attn"}),
-    "act_raw": ("act", {"tactile_repr": "raw"}),
-    "act_cumulative": ("act", {"tactile_repr": "cumulative"}),
-    "act_tmc": ("act", {"tactile_repr": "tmc"}),
-    "dp_raw": ("dp", {"tactile_repr": "raw"}),
-    "dp_cumulative": ("dp", {"tactile_repr": "cumulative"}),
-    "dp_tmc": ("dp", {"tactile_repr": "tmc"}),
-}
-TABLES = {
-    "table1": {"tasks": PAPER_TASKS, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
-                                             "Policy Consensus": "policy_consensus", "TactileACT": "tactile_act",
-                                             "ViTacMotor": "vitacmotor"}},
-    "table2": {"tasks": ABLATION_TASKS, "rows": {"Base": "vitacmotor_base", "+TMC": "vitacmotor_tmc",
-                                                 "+MoT": "vitacmotor_mot", "+TMC +MoT (ViTacMotor)": "vitacmotor"}},
-    "table3": {"tasks": ("whiteboard_erasing",), "rows": {
-        "ACT + raw": "act_raw", "ACT + cumulative": "act_cumulative", "ACT + TMC": "act_tmc",
-        "DP + raw": "dp_raw", "DP + cumulative": "dp_cumulative", "DP + TMC": "dp_tmc"}},
-    "table4": {"tasks": ABLATION_TASKS, "rows": {"concat": "vitacmotor_tmc", "cross-attention": "vitacmotor_cross_attn",
-                                                 "MoT": "vitacmotor"}},
-    "robustness": {"tasks": ABLATION_TASKS, "rows": {"ViTacMotor": "vitacmotor", "TactileACT": "tactile_act"},
-                   # the nominal row first (the same cell as Table 1's), so each condition reads against it
-                   "conditions": (NOMINAL, ("uniform", "none"), ("nonuniform", "none"),
-                                  ("temporal", "none"), ("none", "object"))},
-}
+from vitacbullet.tasks import check_task_revision, task_class
+from vitacbullet.training.checkpoint import has_checkpoint, read_config, resolve_checkpoint
+from vitacbullet.training.loop import train
 
 # demo recording per preset: camera resolution follows the policies' input size; tactile stays native
 DEMO_SETTINGS = {
@@ -70,26 +40,6 @@ DEMO_SETTINGS = {
     "cpu": dict(episodes=None, env_kwargs=dict(camera_hw=(64, 64))),
     "paper": dict(episodes=None, env_kwargs=dict()),
 }
-
-
-def plan(tasks=None, methods=None, tables=None) -> dict:
-    """{table: [(task, method, lighting, variation), ...]} restricted to the chosen tasks/methods/tables."""
-    for t in tasks or ():
-        check_choice("task", t, task_names())
-    for m in methods or ():
-        check_choice("method", m, METHODS)
-    for t in tables or ():
-        check_choice("table", t, TABLES)
-    out = {}
-    for name, spec in TABLES.items():
-        if tables and name not in tables:
-            continue
-        conds = spec.get("conditions", (NOMINAL,))
-        cells = [(task, m, *c) for task in spec["tasks"] if not tasks or task in tasks
-                 for m in spec["rows"].values() if not methods or m in methods for c in conds]
-        if cells:
-            out[name] = cells
-    return out
 
 
 class Benchmark:
@@ -130,8 +80,6 @@ class Benchmark:
     def _check_expert_options(self, options: dict) -> dict:
         """``--expert-option NAME=VALUE`` applies to each planned task whose expert has NAME; one that no
         planned task's expert has is an error (a typo must not silently record the usual demos)."""
-        from vitacbullet.envs.base import check_expert_options
-
         tasks = sorted({c[0] for cs in self.cells.values() for c in cs})
         checked = {}
         for name in options:
@@ -164,8 +112,6 @@ class Benchmark:
         """The task's demos; ``flows``: the copy that also stores both DIS flows (the cumulative
         representation reads them). It is its own folder, so a finished flow-less dataset is never
         reused where flows are needed; the same seed records the same episodes in both."""
-        from vitacbullet.data.demos import DemoRecorder, default_episodes
-
         s = DEMO_SETTINGS[self.preset]
         n = self.demo_episodes or s["episodes"] or default_episodes(task)
         path = self.out / "demos" / (f"{task}-flows" if flows else task)
@@ -189,16 +135,11 @@ class Benchmark:
         return self.out / "evals" / task / method / f"{lighting}-{variation}"
 
     def train(self, task: str, method: str) -> Path:
-        from vitacbullet.training.checkpoint import has_checkpoint
-        from vitacbullet.training.loop import train
-
         policy, options = METHODS[method]
         data = self.demos_for(task, method)
         path = self.train_dir(task, method)
 
         def run(p):
-            import torch
-
             torch.set_num_threads(self.threads)
             s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
                       options=dict(options), seed=self.seed, progress=self.progress, position=self.position)
@@ -208,8 +149,6 @@ class Benchmark:
         return path
 
     def evaluate(self, task, method, lighting, variation) -> dict:
-        from vitacbullet.evaluation.rollout import evaluate
-
         ckpt = self.train(task, method)
         path = self.eval_dir(task, method, lighting, variation)
 
@@ -237,7 +176,6 @@ class Benchmark:
         report = self.report()
         report["wall_seconds_this_run"] = round(time.time() - t0, 1)
         write_json_atomic(self.out / "benchmark.json", report)
-        from vitacbullet.benchmark.report import write_report
 
         write_report(self.out, report)
         return report
@@ -246,9 +184,6 @@ class Benchmark:
         """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process; an
         evaluation starts once its training cell is finished. A job's error stops the run (the
         running jobs finish their cells first)."""
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
         for task, method, *_ in cells:  # all demos first, here, with every worker
             self.demos_for(task, method)
         pending = [c for c in cells if not (self.eval_dir(*c) / "cell.json").exists()]
@@ -328,7 +263,6 @@ def _made_revision(path: Path):
     for name in ("meta.json", "results.json"):
         if (path / name).exists():
             return read_json(path / name, "benchmark cell output").get("task_revision", 1)
-    from vitacbullet.training.checkpoint import has_checkpoint, read_config, resolve_checkpoint
 
     if has_checkpoint(path):
         return read_config(resolve_checkpoint(path)).get("data", {}).get("task_revision", 1)

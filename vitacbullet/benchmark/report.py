@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from vitacbullet.benchmark.tables import METHODS, NOMINAL, TABLES
+from vitacbullet.evaluation.results import read_results
 from vitacbullet.tasks import stage_label
 
 TITLES = {"table1": "Table 1: per-stage success of all methods",
@@ -44,7 +46,6 @@ def markdown(report: dict) -> str:
 
 
 def _condition(row) -> str:
-    from vitacbullet.benchmark.cells import NOMINAL
 
     if (row["lighting"], row["variation"]) == NOMINAL:
         return "nominal"
@@ -106,8 +107,6 @@ def write_report(out, report: dict) -> None:
 
 def report_from_evals(eval_dirs, table: str = "table1") -> dict:
     """A report (the benchmark.json layout) from separate ``vitacbullet eval`` output folders."""
-    from vitacbullet.benchmark.cells import METHODS, TABLES
-    from vitacbullet.evaluation.rollout import read_results
 
     labels = {m: lab for lab, m in TABLES[table]["rows"].items()}
     rows, episodes = [], set()

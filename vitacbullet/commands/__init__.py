@@ -15,6 +15,7 @@ import math
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import check_input, check_output_dir, check_output_file
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
+from vitacbullet.tasks import task_class
 
 
 def _number(kind, lowest: float, strict: bool, what: str):
@@ -64,8 +65,6 @@ def check_names(args) -> None:
     """Refuse an unknown task, lighting mode or variation in ``args`` (those it has) before any work."""
     # cut on purpose: the task registry loads numpy, cv2 and pybullet, which the commands that name no
     # task (compare, tmc-video, bench ...) should not pay for
-    from vitacbullet.tasks import task_class
-
     for attr in ("task", "scene"):  # snapshot's --scene is a task too, or 'none'
         name = getattr(args, attr, None)
         if name is not None and (attr, name) != ("scene", "none"):

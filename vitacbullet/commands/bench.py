@@ -6,7 +6,14 @@ import json
 import platform
 import time
 
+import cv2
+import torch
+from tqdm import tqdm
+
+from vitacbullet.benchmarks import SUITES
 from vitacbullet.commands import output_file
+from vitacbullet.errors import check_choice
+from vitacbullet.io import write_json_atomic
 
 HELP = "run speed benchmarks (one thread) and write them to a JSON file"
 
@@ -18,14 +25,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    import torch
-    import cv2
-    from tqdm import tqdm
-
-    from vitacbullet.benchmarks import SUITES
-    from vitacbullet.errors import check_choice
-    from vitacbullet.io import write_json_atomic
-
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
     suites = SUITES if args.only is None else args.only

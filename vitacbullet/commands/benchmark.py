@@ -1,7 +1,9 @@
 """``vitacbullet benchmark``: demos -> train every method -> evaluate; writes the paper's tables."""
 from __future__ import annotations
 
+from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.commands import nonneg_int, output_dir, positive_int
+from vitacbullet.commands.demos import parse_expert_options
 from vitacbullet.tasks import task_names
 
 HELP = "run the paper's tables end to end (demos, training, evaluation) with resumable cells"
@@ -32,9 +34,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.benchmark.cells import Benchmark
-    from vitacbullet.commands.demos import parse_expert_options
-
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
                   seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from vitacbullet.commands import input_path, positive_int
+from vitacbullet.evaluation.results import compare_evals
 
 HELP = ("paired comparison of two evaluations on the same seeds: the mean per-episode difference of a "
         "final ground-truth value (e.g. erased_fraction) with a 95-percent bootstrap interval")
@@ -16,8 +17,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.evaluation.stats import compare_evals
-
     r = compare_evals(args.a, args.b, args.key, n_resamples=args.resamples)
     lo, hi = r["ci95"]
     print(f"{args.key} over {r['episodes']} paired episodes: A {r['mean_a']:.3f}, B {r['mean_b']:.3f}, "

@@ -4,6 +4,9 @@ from __future__ import annotations
 import json
 
 from vitacbullet.commands import check_names, nonneg_int, output_dir, positive_int
+from vitacbullet.data.demos import DemoRecorder, default_episodes
+from vitacbullet.envs.base import check_action_noise, check_expert_options
+from vitacbullet.errors import VitacError
 from vitacbullet.tasks import task_names
 
 HELP = "record expert demonstrations (torchrl collectors) into DIR/data + DIR/meta.json"
@@ -38,20 +41,14 @@ def env_kwargs_from(args) -> dict:
     if getattr(args, "lighting", "none") != "none":
         kw["lighting"] = args.lighting
     if getattr(args, "action_noise", 0.0):
-        from vitacbullet.envs.base import check_action_noise
-
         kw["action_noise"] = check_action_noise(args.action_noise)  # before anything is written to --out
     if getattr(args, "expert_option", None):
-        from vitacbullet.envs.base import check_expert_options
-
         kw["expert_options"] = check_expert_options(args.task, parse_expert_options(args.expert_option))
     return kw
 
 
 def parse_expert_options(items) -> dict:
     """``NAME=VALUE`` strings (``--expert-option``) to {name: number}, before anything is written."""
-    from vitacbullet.errors import VitacError
-
     opts = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -65,8 +62,6 @@ def parse_expert_options(items) -> dict:
 
 
 def run(args) -> int:
-    from vitacbullet.data.demos import DemoRecorder, default_episodes
-
     check_names(args)  # the lighting mode is otherwise first read by a worker, after --out is made
     n = default_episodes(args.task) if args.episodes is None else args.episodes
     rec = DemoRecorder(args.task, n, args.out, seed=args.seed, workers=args.workers, resume=args.resume,

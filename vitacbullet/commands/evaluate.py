@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 
 from vitacbullet.commands import check_names, finite_float, input_path, nonneg_int, output_dir, positive_int
+from vitacbullet.evaluation.rollout import evaluate
 
 HELP = "evaluate a checkpoint in its task: results.json / results.md with per-stage success, MP4 videos"
 
@@ -32,8 +33,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    from vitacbullet.evaluation.rollout import evaluate
-
     check_names(args)
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,

@@ -6,6 +6,9 @@ paths of a video and a plot. It is the benchmark machinery (resumable cells) on 
 """
 from __future__ import annotations
 
+import time
+
+from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.commands import output_dir, positive_int
 
 HELP = "small end-to-end run: demos -> train vitacmotor and act (cpu preset) -> evaluate -> table, video, plot"
@@ -25,10 +28,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    import time
-
-    from vitacbullet.benchmark.cells import Benchmark
-
     t = time.time()
     b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],
                   methods=["act", "vitacmotor"], tables=["table1"], resume=args.resume, steps=args.steps,

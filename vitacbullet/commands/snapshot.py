@@ -1,7 +1,14 @@
 """``vitacbullet snapshot``: a PNG of both gel sensor kinds under the same press (from the ProbeRig)."""
 from __future__ import annotations
 
+import cv2
+
 from vitacbullet.commands import check_names, finite_float, nonneg_int, output_file
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError
+from vitacbullet.io import write_png_atomic
+from vitacbullet.schema import SENSOR_KINDS
+from vitacbullet.sim.probe import SHAPES, ProbeRig
 from vitacbullet.tactile.panels import tactile_panels  # noqa: F401  (reused by other commands)
 from vitacbullet.tasks import task_names
 
@@ -23,8 +30,6 @@ def add_arguments(p):
 
 def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
     """A third-view frame of ``task`` after ``steps`` expert steps."""
-    from vitacbullet.envs.base import VitacEnv
-
     env = VitacEnv(task, expert=True, camera_hw=hw)
     try:
         obs, info = env.reset(seed=seed)
@@ -39,9 +44,6 @@ def scene_frame(task: str, seed: int = 0, steps: int = 60, hw=(256, 256)):
 
 def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
     """The last ProbeRig frame of press -> hold -> slide for each sensor kind, keyed by kind."""
-    from vitacbullet.schema import SENSOR_KINDS
-    from vitacbullet.sim.probe import ProbeRig
-
     script = [("press", force, 0.5), ("hold", 0.1)]
     if slide:
         script.append(("slide", slide, 0.0, 0.3))
@@ -53,12 +55,6 @@ def press_frames(shape="sphere", force=6.0, slide=0.0015, seed=0) -> dict:
 
 
 def run(args) -> int:
-    import cv2
-
-    from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_png_atomic
-    from vitacbullet.sim.probe import SHAPES
-
     if args.shape not in SHAPES:
         raise VitacError(f"unknown indenter shape {args.shape!r}; choose one of: {', '.join(SHAPES)}")
     if not 0 < args.force <= 20:

@@ -1,7 +1,14 @@
 """``vitacbullet tmc-analysis --out DIR``: the paper's Fig. 2 in simulation (see vitacbullet.diagnostics.fig2)."""
 from __future__ import annotations
 
+import json
+
+from tqdm import tqdm
+
 from vitacbullet.commands import output_dir
+from vitacbullet.diagnostics import fig2
+from vitacbullet.io import write_json_atomic
+from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS
 
 HELP = "reproduce the paper's TMC analysis (Fig. 2) with the probe rig: figures and DIR/metrics.json"
 
@@ -15,14 +22,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    import json
-
-    from tqdm import tqdm
-
-    from vitacbullet.diagnostics import fig2
-    from vitacbullet.io import write_json_atomic
-    from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS
-
     args.out.mkdir(parents=True, exist_ok=True)
     sensors = args.sensor or ["dense", "sparse"]
     n = sum(len(fig2.episode_specs(s)) for s in ((fig2.QUICK_TRAIN, fig2.QUICK_TEST) if args.quick

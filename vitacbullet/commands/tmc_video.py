@@ -11,7 +11,16 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import imageio
+import numpy as np
+from tqdm import tqdm
+
 from vitacbullet.commands import input_path, nonneg_int, output_file, positive_float, positive_int
+from vitacbullet.errors import VitacError
+from vitacbullet.evaluation.video import write_mp4
+from vitacbullet.io import write_json_atomic
+from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC, check_rgb
+from vitacbullet.viz import panels, robust_scale
 
 HELP = "render raw | cumulative | transient | TMC panels from a tactile video into an MP4"
 
@@ -38,8 +47,6 @@ class _Video:
     """Frames of a video file as uint8 RGB, with VitacErrors instead of ffmpeg's messages."""
 
     def __init__(self, path: Path):
-        from vitacbullet.errors import VitacError
-
         self.path = path
         if not path.exists():
             raise VitacError(f"video {path} does not exist; check the path")
@@ -50,10 +57,6 @@ class _Video:
         self.meta = self._open().get_meta_data()
 
     def _open(self):
-        import imageio
-
-        from vitacbullet.errors import VitacError
-
         try:
             return imageio.get_reader(str(self.path), format="FFMPEG")
         except Exception as e:  # imageio/ffmpeg raise OSError, RuntimeError, ValueError ...
@@ -61,8 +64,6 @@ class _Video:
             raise VitacError(f"cannot read video {self.path} ({first}); is it a complete video file?") from None
 
     def frames(self, limit=None):
-        import numpy as np
-
         r = self._open()
         try:
             for i, f in enumerate(r):
@@ -78,14 +79,10 @@ class _Video:
 
 def _process(video: _Video, tmc, ref_pre, limit):
     """Yield (raw, cumulative, transient, tmc) per frame."""
-    import numpy as np
-
     prev = None
     for raw in video.frames(limit):
         pre = tmc.preprocess(raw)
         if pre.shape != ref_pre.shape:
-            from vitacbullet.errors import VitacError
-
             raise VitacError(f"frame size changed within {video.path} ({pre.shape} vs {ref_pre.shape}); "
                              "re-export the video at a single resolution")
         out = tmc.from_preprocessed(ref_pre, pre if prev is None else prev, pre, flows=True)
@@ -94,15 +91,6 @@ def _process(video: _Video, tmc, ref_pre, limit):
 
 
 def run(args) -> int:
-    import numpy as np
-    from tqdm import tqdm
-
-    from vitacbullet.viz import panels, robust_scale
-    from vitacbullet.evaluation.video import write_mp4
-    from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_json_atomic
-    from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC
-
     video = _Video(args.input)
     tmc = TMC(dis=PAPER_DIS if args.dis == "paper" else DEFAULT_DIS)
 
@@ -117,7 +105,6 @@ def run(args) -> int:
     if ref is None:
         raise VitacError(f"--reference-frame {args.reference_frame} is past the end of {args.input} "
                          f"({n} frames); choose 0..{n - 1}")
-    from vitacbullet.tmc import check_rgb
 
     ref_pre = tmc.preprocess(check_rgb(ref, f"frame {args.reference_frame} of {args.input}"))
 

@@ -3,15 +3,18 @@ from __future__ import annotations
 
 import json
 
+import torch
+
+from vitacbullet.algorithms import policy_names
 from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_int
+from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.schema import FUSIONS, TACTILE_REPRS
+from vitacbullet.training.loop import train
 
 HELP = "train a policy (act, act_t, tactile_act, vitacmotor, dp, policy_consensus) on a demo dataset"
 
 
 def add_arguments(p):
-    from vitacbullet.algorithms import policy_names
-    from vitacbullet.schema import FUSIONS, TACTILE_REPRS
-
     p.add_argument("--policy", required=True, help=f"one of: {', '.join(policy_names())}")
     p.add_argument("--data", required=True, type=input_path("dataset", "folder"),
                    help="dataset directory (from `vitacbullet demos`)")
@@ -29,8 +32,6 @@ def add_arguments(p):
 
 
 def parse_sets(items) -> dict:
-    from vitacbullet.errors import VitacError
-
     out = {}
     for it in items:
         if "=" not in it:
@@ -45,10 +46,6 @@ def parse_sets(items) -> dict:
 
 def check_device(name: str) -> None:
     """Refuse a device torch cannot train on here, before the dataset is loaded."""
-    import torch
-
-    from vitacbullet.errors import VitacError
-
     try:
         dev = torch.device(name)
     except RuntimeError:
@@ -61,11 +58,6 @@ def check_device(name: str) -> None:
 
 
 def run(args) -> int:
-    from vitacbullet.training.loop import train
-    from vitacbullet.errors import check_choice
-    from vitacbullet.algorithms import policy_names
-    from vitacbullet.schema import FUSIONS, TACTILE_REPRS
-
     check_choice("policy", args.policy, policy_names())
     check_device(args.device)
     options = parse_sets(args.set)

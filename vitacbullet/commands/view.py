@@ -1,8 +1,16 @@
 """``vitacbullet view``: one expert episode as an MP4 (third view | wrist | tactile | TMC, side by side)."""
 from __future__ import annotations
 
+import torch
+from tqdm import tqdm
+
 from vitacbullet.commands import check_names, nonneg_int, output_file, positive_int
-from vitacbullet.tasks import task_names
+from vitacbullet.envs import make_env
+from vitacbullet.envs.expert import ExpertPolicy
+from vitacbullet.evaluation.frames import compose_frame
+from vitacbullet.evaluation.video import write_mp4
+from vitacbullet.io import write_png_atomic
+from vitacbullet.tasks import failure_names, task_names
 
 HELP = "render one scripted-expert episode to MP4: cameras, both tactile images and both TMC maps"
 
@@ -19,16 +27,6 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    import torch
-    from tqdm import tqdm
-
-    from vitacbullet.envs import make_env
-    from vitacbullet.envs.expert import ExpertPolicy
-    from vitacbullet.evaluation.frames import compose_frame
-    from vitacbullet.io import write_png_atomic
-    from vitacbullet.tasks import failure_names
-    from vitacbullet.evaluation.video import write_mp4
-
     check_names(args)
     env = make_env(args.task, tmc=True, expert=True, lighting=args.lighting, variation=args.variation,
                    max_steps=args.max_steps)

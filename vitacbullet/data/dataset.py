@@ -18,6 +18,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
+from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 
 from vitacbullet.errors import VitacError
 from vitacbullet.io import read_json
@@ -223,8 +224,6 @@ class ChunkSampler:
     """
 
     def __init__(self, td: TensorDict, spec: BatchSpec, batch_size: int, generator: torch.Generator):
-        from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
-
         missing = [k for k in spec.obs_keys if k not in td.keys(include_nested=True)]
         if missing:
             raise VitacError(f"the dataset has no {', '.join(key_str(k) for k in missing)} entries that this policy "

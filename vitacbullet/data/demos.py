@@ -20,15 +20,26 @@ import shutil
 import time
 from pathlib import Path
 
+import cv2
+import gymnasium
 import numpy as np
+import tensordict
 import torch
+import torchrl
 from tensordict import TensorDict
+from torchrl.collectors import Collector, MultiSyncCollector
+from tqdm import tqdm
 
+from vitacbullet import __version__
 from vitacbullet.data.dataset import load_memmap
+from vitacbullet.envs.expert import ExpertPolicy
+from vitacbullet.envs.torchrl_env import VitacTorchEnv, episode_seed
 from vitacbullet.errors import VitacError
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
+from vitacbullet.schema import CAMERA_HW, TACTILE_HW
 from vitacbullet.tactile.config import SENSOR_REVISION
 from vitacbullet.tasks import failure_counts, failure_names, task_class
+from vitacbullet.tmc import tmc_episode
 
 
 def default_episodes(task: str) -> int:
@@ -42,18 +53,12 @@ KEEP_PRIVILEGED_MAX = 16
 
 def make_demo_env(task: str, schedule: dict, env_kwargs: dict):
     """Module-level so collectors can pickle it for worker processes."""
-    from vitacbullet.envs.torchrl_env import VitacTorchEnv
-
-    import cv2
-
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
     return VitacTorchEnv(task, expert=True, attempt_schedule=schedule, **env_kwargs)
 
 
 def frame_bytes(env_kwargs: dict, flows: bool) -> int:
-    from vitacbullet.schema import CAMERA_HW, TACTILE_HW
-
     h, w = env_kwargs.get("camera_hw", CAMERA_HW)
     th, tw = env_kwargs.get("tactile_hw", TACTILE_HW)
     per_pad = th * tw * 3 + th * tw * 4 + (th * tw * 2 * 4 * 2 if flows else 0)
@@ -133,10 +138,6 @@ class DemoRecorder:
             return self._consolidate(kept, done)
 
     def _collectors(self, done: dict):
-        from torchrl.collectors import Collector, MultiSyncCollector
-
-        from vitacbullet.envs.expert import ExpertPolicy
-
         skip = sorted(done)
         fns = [functools.partial(make_demo_env, self.task,
                                  {"seed": self.seed, "first": w, "stride": self.workers, "skip": skip},
@@ -149,8 +150,6 @@ class DemoRecorder:
                                   cat_results="stack", auto_register_policy_transforms=False)
 
     def _collect(self, done: dict) -> None:
-        from tqdm import tqdm
-
         est_steps = _max_steps(self.task)
         fb = frame_bytes(self.env_kwargs, self.flows)
         print(f"recording {self.n} {self.task} episodes to {self.out}: expected size on disk about "
@@ -195,8 +194,6 @@ class DemoRecorder:
             buf.append(frames[start:])
 
     def _write_attempt(self, ep: TensorDict) -> dict:
-        from vitacbullet.tmc import tmc_episode
-
         attempt = int(ep["privileged", "attempt"][0])
         last = ep[-1]["next"]
         success = bool(last["success"])
@@ -258,14 +255,8 @@ class DemoRecorder:
         return meta
 
     def _meta(self, data, kept, considered) -> dict:
-        import cv2
-        import gymnasium
         import pybullet  # noqa: F401
-        import tensordict
-        import torchrl
 
-        from vitacbullet import __version__
-        from vitacbullet.schema import CAMERA_HW, TACTILE_HW
 
         succ = sum(r["success"] for r in considered)
         fails = failure_counts(r for r in considered if not r["success"])
@@ -298,8 +289,6 @@ class DemoRecorder:
 
 
 def _episode_seed(seed, attempt):
-    from vitacbullet.envs.torchrl_env import episode_seed
-
     return episode_seed(seed, attempt)
 
 

@@ -15,7 +15,7 @@ import torch
 from tensordict import TensorDict
 
 from vitacbullet.io import write_json_atomic
-from vitacbullet.schema import ACTION_PER_ARM, CAMERAS, PADS, PROPRIO_PER_ARM
+from vitacbullet.schema import ACTION_PER_ARM, PADS, PROPRIO_PER_ARM
 
 
 def _square(hw, center, color, size):

@@ -2,15 +2,18 @@
 paper's Fig. 2 experiment, ``vitacbullet tmc-analysis``) and checks of trained policies and datasets
 (``python -m vitacbullet.diagnostics.<name>``; the README's command table lists them)."""
 
+import json
+
+from vitacbullet.data.dataset import add_first_frames, key_tuple, load_dataset, split_by_episode
+from vitacbullet.errors import VitacError
+from vitacbullet.io import write_json_atomic
+from vitacbullet.training.checkpoint import load_policy
+
 
 def print_json(result: dict, out=None) -> None:
     """An analysis's result to stdout as JSON and, with ``out``, atomically to that file."""
-    import json
-
     print(json.dumps(result, indent=1))
     if out:
-        from vitacbullet.io import write_json_atomic
-
         write_json_atomic(out, result)
 
 
@@ -18,10 +21,6 @@ def held_out_frames(checkpoint, data, val_fraction: float = 0.1, split: str = "v
     """``(policy, keys, frames)``: a checkpoint in eval mode, the observation keys it reads, and the
     demo episodes its training held out (``split="train"``: the ones it trained on, for comparison);
     the split is training's own, so no frame here was seen in training."""
-    from vitacbullet.training.checkpoint import load_policy
-    from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
-    from vitacbullet.errors import VitacError
-
     if split not in ("val", "train"):
         raise VitacError(f"--split {split!r}: choose val (held-out episodes) or train")
     policy = load_policy(checkpoint).eval()
@@ -36,8 +35,6 @@ def held_out_frames(checkpoint, data, val_fraction: float = 0.1, split: str = "v
 def policy_inputs(policy, keys, frames, sel):
     """The observation ``policy`` reads at rows ``sel`` of ``frames``, with its reference frames
     (tactile_ref="first": each row's episode's first frame)."""
-    from vitacbullet.data.dataset import add_first_frames, key_tuple
-
     obs = frames[sel].select(*keys).to_tensordict()
     add_first_frames(obs, frames, sel, [key_tuple(k) for k in policy.config.get("ref_keys", [])])
     return obs

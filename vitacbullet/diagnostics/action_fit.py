@@ -23,12 +23,13 @@ import argparse
 import numpy as np
 import torch
 
+from vitacbullet.diagnostics import held_out_frames, policy_inputs, print_json
+from vitacbullet.errors import run_script
+from vitacbullet.schema import action_reference_index
+
 
 def action_fit(checkpoint, data, frames_per_episode: int = 40, val_fraction: float = 0.1,
                min_move: float = 0.0, at_step: int | None = None, split: str = "val") -> dict:
-    from vitacbullet.diagnostics import held_out_frames, policy_inputs
-    from vitacbullet.schema import action_reference_index
-
     policy, keys, val = held_out_frames(checkpoint, data, val_fraction, split)  # split=train: for comparison
     ref = action_reference_index(int(val["action"].shape[-1]))
     ep = val["episode"]
@@ -73,8 +74,6 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="also write the result to this JSON file")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    from vitacbullet.diagnostics import print_json
-    from vitacbullet.errors import run_script
 
     fit = lambda: action_fit(a.checkpoint, a.data, a.frames_per_episode, min_move=a.min_move,  # noqa: E731
                              at_step=a.at_step, split=a.split)

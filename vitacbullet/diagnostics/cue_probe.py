@@ -42,6 +42,16 @@ import argparse
 import numpy as np
 import torch
 from torch import nn
+from tqdm import tqdm
+
+from vitacbullet.algorithms.act.configuration_act import ACT_PRESETS, ACTConfig
+from vitacbullet.algorithms.common.encoders import ResNet18
+from vitacbullet.algorithms.common.train_presets import TRAIN_PRESETS
+from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
+from vitacbullet.diagnostics import print_json
+from vitacbullet.diagnostics.angles import circular_correlation, wrap_deg
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.training.loop import cosine_with_warmup
 
 
 class ProbeCNN(nn.Module):
@@ -68,8 +78,6 @@ class PolicyEncoderProbe(nn.Module):
 
     def __init__(self, in_ch: int, hw: tuple[int, int], out: int):
         super().__init__()
-        from vitacbullet.algorithms.act.configuration_act import ACT_PRESETS, ACTConfig
-        from vitacbullet.algorithms.common.encoders import ResNet18
 
         cpu = ACT_PRESETS["cpu"]["model"]
         self.views = in_ch // 3
@@ -101,8 +109,6 @@ def _float(x: torch.Tensor) -> torch.Tensor:
 
 def _scores(pred: np.ndarray, true: np.ndarray, base: np.ndarray, angle: bool) -> dict:
     if angle:
-        from vitacbullet.diagnostics.angles import circular_correlation, wrap_deg
-
         p, t, b = np.degrees(pred), np.degrees(true), np.degrees(base)
         return {"circular_correlation": round(circular_correlation(p, t), 3),
                 "mae_deg": round(float(np.abs(wrap_deg(p - t)).mean()), 2),
@@ -116,9 +122,6 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
               angle: bool = False, epochs: int = 8, val_fraction: float = 0.2, shuffle: bool = False,
               early: int = 40, first_steps: int | None = None, seed: int = 0, progress: bool = False,
               index: int | None = None, encoder: str = "probe") -> dict:
-    from vitacbullet.data.dataset import key_tuple, load_dataset, split_by_episode
-    from vitacbullet.errors import VitacError
-
     if encoder not in ENCODERS:
         raise VitacError(f"unknown --encoder {encoder!r}; choose one of {', '.join(ENCODERS)}")
     td, meta = load_dataset(data)
@@ -160,15 +163,11 @@ def cue_probe(data, target: str = "privileged/yaw_error", views=("pixels/third",
         opt, batch, clip = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4), 64, None
         sched = None
     else:  # the policies' encoder is trained as the policies are: the cpu training preset's optimizer
-        from vitacbullet.training.presets import TRAIN_PRESETS
-        from vitacbullet.training.loop import cosine_with_warmup
-
         hp = TRAIN_PRESETS["cpu"]
         opt = torch.optim.AdamW(net.parameters(), lr=hp["lr"], weight_decay=hp["weight_decay"])
         batch, clip = hp["batch_size"], hp["grad_clip"]
         total = epochs * -(-len(x_tr) // batch)
         sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(min(hp["warmup_steps"], total // 10), total))
-    from tqdm import tqdm
 
     train_loss = float("nan")
     for _ in tqdm(range(epochs), desc="cue probe", disable=not progress):
@@ -220,8 +219,6 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="also write the scores to this JSON file")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    from vitacbullet.diagnostics import print_json
-    from vitacbullet.errors import run_script
 
     probe = lambda: cue_probe(a.data, a.target, a.views, a.angle, a.epochs, a.val_fraction,  # noqa: E731
                               a.shuffle, a.early, a.first_steps, a.seed, progress=True,

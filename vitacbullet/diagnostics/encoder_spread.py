@@ -16,16 +16,16 @@ import json
 
 import torch
 
+from vitacbullet.data.dataset import add_first_frames, load_dataset
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.training.checkpoint import load_policy
+
 STAGES = ("layer1", "layer2", "layer3", "layer4")
 
 
 @torch.no_grad()
 def encoder_spread(policy, data, frames: int = 64, seed: int = 0) -> dict:
     """{token group: {"input": s, "layer1": s, …, "layer4": s}} for one ACT-family policy (or checkpoint)."""
-    from vitacbullet.training.checkpoint import load_policy
-    from vitacbullet.data.dataset import add_first_frames, load_dataset
-    from vitacbullet.errors import VitacError
-
     if not isinstance(policy, torch.nn.Module):
         policy = load_policy(policy)
     if not hasattr(policy, "groups"):
@@ -62,7 +62,6 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=64)
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    from vitacbullet.errors import run_script
 
     return run_script(lambda: print(json.dumps({r: encoder_spread(r, a.data, a.frames) for r in a.runs}, indent=1)),
                       "encoder_spread")

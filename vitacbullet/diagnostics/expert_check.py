@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from vitacbullet.envs.base import VitacEnv
+from vitacbullet.io import write_json_atomic
 from vitacbullet.tasks import failure_counts
 
 
@@ -97,8 +98,6 @@ def main(argv=None) -> int:
             print(f"{'':20s} rack hidden by the arm in the third view at the first hole: "
                   f"mean {r['rack_hidden_by_arm_at_first_hole']['mean']:.0%}, min {r['rack_hidden_by_arm_at_first_hole']['min']:.0%}")
     if a.out:
-        from vitacbullet.io import write_json_atomic
-
         write_json_atomic(a.out, results)
     return 0
 

@@ -18,15 +18,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
+
+from vitacbullet.envs.base import VitacEnv
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.io import write_json_atomic
+from vitacbullet.tasks import failure_counts, task_class
 
 
 def expert_tolerance(task: str, noises, episodes: int = 6, seed: int = 1000, constants: dict | None = None,
                      max_steps: int | None = None, blind: bool = False) -> dict:
-    from vitacbullet.envs.base import VitacEnv
-    from vitacbullet.errors import VitacError
-    from vitacbullet.tasks import failure_counts, task_class
-
     module = importlib.import_module(task_class(task).__module__)
     saved = {}
     try:
@@ -75,14 +75,11 @@ def main(argv=None) -> int:
                    help="run the task's touch-blind expert instead (plans on the nominal scene, cannot feel)")
     p.add_argument("--out", default=None, help="write the results JSON here")
     a = p.parse_args(argv)
-    from vitacbullet.errors import run_script
 
     return run_script(lambda: _report(a), "expert_tolerance")
 
 
 def _report(a) -> None:
-    from vitacbullet.errors import VitacError
-
     constants = {}
     for item in a.constant:
         if "=" not in item:
@@ -94,7 +91,6 @@ def _report(a) -> None:
             raise VitacError(f"--constant {item!r}: {v!r} is not a number") from None
     out = expert_tolerance(a.task, a.noise, a.episodes, a.seed, constants, a.max_steps, a.blind)
     if a.out:
-        from vitacbullet.io import write_json_atomic
         write_json_atomic(a.out, out)
     for r in out["results"]:
         who = "blind expert" if out["blind"] else "expert"

@@ -27,9 +27,13 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.stats import pearsonr, spearmanr
 
 from vitacbullet.diagnostics.classifier import LogisticRegression, confusion, pooled_features
+from vitacbullet.io import write_bytes_atomic
+from vitacbullet.sim.probe import ProbeRig
 from vitacbullet.tmc import DEFAULT_DIS, PAPER_DIS, TMC, tmc_episode
+from vitacbullet.viz import flow_to_rgb, robust_scale, tmc_to_rgb
 
 CLASSES = ("no_contact", "making", "stable", "releasing")
 STATES = CLASSES + ("sliding",)
@@ -120,8 +124,6 @@ def _slide_leads(tmc: np.ndarray, states, angle: float) -> list:
 
 
 def run_episode(kind: str, spec: dict, keep_frames: bool = False) -> Summary:
-    from vitacbullet.sim.probe import ProbeRig
-
     with ProbeRig(kind=kind, shape=spec["shape"], seed=spec["seed"]) as rig:
         frames = rig.run(probe_script(spec["force"], spec["angle"]))
     rgb = np.stack([f["rgb"] for f in frames])
@@ -177,8 +179,6 @@ def classification(train, test) -> dict:
 
 
 def _corr(x, y) -> dict:
-    from scipy.stats import pearsonr, spearmanr
-
     x, y = np.asarray(x, float), np.asarray(y, float)
     if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return {"pearson_r": float("nan"), "spearman_rho": float("nan"), "n": int(len(x))}
@@ -233,7 +233,6 @@ def fig2a(e: Summary, sensor: str) -> bytes:
     import matplotlib.pyplot as plt
     from matplotlib.colors import Normalize
 
-    from vitacbullet.viz import flow_to_rgb, robust_scale, tmc_to_rgb
 
     fr = e.frames
     picks = {}
@@ -322,8 +321,6 @@ def fig2c(episodes, corr: dict, sensor: str) -> bytes:
 
 # ---------------------------------------------------------------------------------------------- driver
 def analyse(sensor: str, out_dir, quick: bool = False, progress=None) -> dict:
-    from vitacbullet.io import write_bytes_atomic
-
     t0 = time.perf_counter()
     train_specs = episode_specs(QUICK_TRAIN if quick else TRAIN)
     test_specs = episode_specs(QUICK_TEST if quick else TEST)

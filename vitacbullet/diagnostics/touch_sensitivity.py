@@ -19,15 +19,15 @@ import json
 import numpy as np
 import torch
 
+from vitacbullet.data.dataset import key_tuple
+from vitacbullet.diagnostics import held_out_frames, policy_inputs
+from vitacbullet.errors import VitacError, run_script
+
 TOUCH_GROUPS = ("tactile", "tmc", "flow")
 
 
 def touch_sensitivity(checkpoint, data, force_key: str = "board_force", grasp_stage: str = "grasp_eraser",
                       frames_per_episode: int = 8, val_fraction: float = 0.1) -> dict:
-    from vitacbullet.diagnostics import held_out_frames, policy_inputs
-    from vitacbullet.data.dataset import key_tuple
-    from vitacbullet.errors import VitacError
-
     policy, keys, val = held_out_frames(checkpoint, data, val_fraction)
     touch = [k for k in keys if isinstance(k, tuple) and k[0] in TOUCH_GROUPS]
     if not touch:
@@ -77,7 +77,6 @@ def main(argv=None) -> int:
     p.add_argument("--grasp-stage", default="grasp_eraser")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
-    from vitacbullet.errors import run_script
 
     return run_script(lambda: print(json.dumps(touch_sensitivity(a.checkpoint, a.data, a.force_key, a.grasp_stage),
                                                indent=1)), "touch_sensitivity")

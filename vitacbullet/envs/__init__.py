@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import gymnasium as gym
+from torchrl.envs import TransformedEnv
 
+from vitacbullet.envs.torchrl_env import VitacTorchEnv
 from vitacbullet.schema import PADS
 from vitacbullet.tasks import task_class, task_names
+from vitacbullet.transforms import TactileMotionCorrelation
 
 
 def register_gym_ids() -> None:
@@ -27,14 +30,9 @@ def make_env(task: str = "whiteboard_erasing", tmc: bool = True, flows: bool = F
     """
     # torch and torchrl load on first use (cut on purpose): importing this package for the gym ids alone
     # stays light
-    from torchrl.envs import TransformedEnv
-
-    from vitacbullet.envs.torchrl_env import VitacTorchEnv
-
     env = VitacTorchEnv(task, **kwargs)
     if not tmc:
         return env
-    from vitacbullet.transforms import TactileMotionCorrelation
 
     pads = tuple(env.observation_spec["tactile"].keys())
     return TransformedEnv(env, TactileMotionCorrelation(pads=pads, flows=flows))

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from tensordict.nn import TensorDictModuleBase
 
+from vitacbullet.errors import VitacError
+
 EXPERT_KEY = ("privileged", "expert_action")
 
 
@@ -17,8 +19,6 @@ class ExpertPolicy(TensorDictModuleBase):
 
     def forward(self, td):
         if EXPERT_KEY not in td.keys(True):
-            from vitacbullet.errors import VitacError
-
             raise VitacError("the expert policy needs an env made with expert=True "
                              "(it publishes ('privileged', 'expert_action'))")
         td.set("action", td.get(EXPERT_KEY).clone())

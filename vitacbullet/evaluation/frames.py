@@ -4,6 +4,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from vitacbullet.viz import label, tmc_to_rgb
+
 TMC_SCALE = 0.5  # px², a fixed colour scale so frames and episodes compare
 
 
@@ -14,8 +16,6 @@ def _fit(img: np.ndarray, h: int) -> np.ndarray:
 
 def compose_frame(step, height: int = 160, caption: str | None = None) -> np.ndarray:
     """``step``: a TensorDict (or dict) of one time step in the key schema; missing panels are skipped."""
-    from vitacbullet.viz import label, tmc_to_rgb
-
     def get(*key):
         try:
             v = step[key]

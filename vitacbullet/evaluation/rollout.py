@@ -9,29 +9,27 @@ Every finished episode is written at once (``OUT/episodes/0007.json``): ``--resu
 from __future__ import annotations
 
 import functools
-import json
 from pathlib import Path
 
-import numpy as np
+import cv2
 import torch
+from torchrl.envs import ParallelEnv, SerialEnv
+from tqdm import tqdm
 
+from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
+from vitacbullet.envs import make_env
+from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.evaluation.frames import compose_frame
+from vitacbullet.evaluation.stats import wilson_interval
+from vitacbullet.evaluation.video import write_mp4
 from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 from vitacbullet.tactile.config import check_sensor_revision
+from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
+from vitacbullet.training.checkpoint import load_policy
 
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
-
-
-def read_results(path) -> dict:
-    """An evaluation's ``results.json`` (``path``: the eval folder or the file), checked to be one."""
-    f = Path(path)
-    f = f / "results.json" if f.is_dir() else f
-    r = read_json(f, "evaluation results")
-    if not isinstance(r, dict) or not all(k in r for k in ("task", "seeds", "per_episode")):
-        raise VitacError(f"{f} is not an evaluation results.json (no task/seeds/per_episode); "
-                         "pass the results.json that vitacbullet eval writes")
-    return r
 
 
 def env_kwargs_for(config: dict) -> dict:
@@ -54,18 +52,12 @@ def env_kwargs_for(config: dict) -> dict:
 
 
 def make_eval_env(task: str, schedule: dict, env_kwargs: dict, flows: bool):
-    from vitacbullet.envs import make_env
-
-    import cv2
-
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
     return make_env(task, tmc=True, flows=flows, attempt_schedule=schedule, **env_kwargs)
 
 
 def summarize(episodes: list, stages: tuple) -> dict:
-    from vitacbullet.evaluation.stats import wilson_interval
-
     n = len(episodes)
     out = {}
     for s in stages:
@@ -87,12 +79,6 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
     --trace``, ``pencil_trace``).
     """
-    from tqdm import tqdm
-
-    from vitacbullet.training.checkpoint import load_policy
-    from vitacbullet.envs.torchrl_env import episode_seed
-    from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
-
     check_choice("lighting mode", lighting, LIGHTING_MODES)
     check_choice("variation", variation, VARIATIONS)
     if episodes < 1 or workers < 1:
@@ -170,15 +156,11 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 def _ensemble_setting(cfg) -> dict:
     """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
     option existed still match on --resume)."""
-    from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
-
     coeff = cfg.get("ensemble_coeff", ENSEMBLE_COEFF)
     return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != ENSEMBLE_COEFF else {}
 
 
 def _batched_env(fns):
-    from torchrl.envs import ParallelEnv, SerialEnv
-
     if len(fns) == 1:
         return SerialEnv(1, fns)
     return ParallelEnv(len(fns), fns, mp_start_method="fork")
@@ -192,13 +174,6 @@ def _scalar_privileged(priv) -> dict:
 def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, stages, base,
              position=None, observe=None):
     """Run episodes until every one in ``todo`` is written; ``base`` seeds each episode's policy noise."""
-    from vitacbullet.envs.torchrl_env import episode_seed
-
-    from tqdm import tqdm
-
-    from vitacbullet.evaluation.frames import compose_frame
-    from vitacbullet.evaluation.video import write_mp4
-
     bar = tqdm(total=len(todo), desc=f"eval {policy.config['policy']}", unit="ep", disable=not progress,
                position=position)
     remaining = set(todo)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     """Wilson score 95 % interval of a binomial proportion (well-behaved at 0 % and 100 %)."""
@@ -22,8 +24,6 @@ def paired_bootstrap(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
     spread of the task cancels in the difference and the interval is much narrower than two
     independent ones.
     """
-    import numpy as np
-
     a, b = np.asarray(a, float), np.asarray(b, float)
     if a.shape != b.shape or a.ndim != 1 or a.size == 0:
         raise ValueError(f"paired_bootstrap needs two equal-length 1-d samples, got {a.shape} and {b.shape}")
@@ -32,24 +32,3 @@ def paired_bootstrap(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
     lo, hi = np.percentile(d[idx].mean(1), [2.5, 97.5])
     return {"mean_a": float(a.mean()), "mean_b": float(b.mean()), "diff": float(d.mean()),
             "ci95": [float(lo), float(hi)], "episodes": int(d.size)}
-
-
-def compare_evals(a, b, key: str, n_resamples: int = 10_000, seed: int = 0) -> dict:
-    """Paired comparison of two evaluations' per-episode ``final[key]`` (e.g. ``erased_fraction``):
-    ``a`` and ``b`` are eval folders or their ``results.json``; they must share the episode seeds."""
-    from vitacbullet.evaluation.rollout import read_results
-    from vitacbullet.errors import VitacError
-
-    runs = []
-    for f in (a, b):
-        res = read_results(f)
-        eps = sorted(res["per_episode"], key=lambda e: e["episode"])
-        if any(key not in e.get("final", {}) for e in eps):
-            have = sorted(eps[0].get("final", {})) if eps else []
-            raise VitacError(f"{f}: not every episode records final[{key!r}] (it has: {', '.join(have)})")
-        runs.append((f, res["seeds"][:len(eps)], [e["final"][key] for e in eps]))
-    (fa, sa, va), (fb, sb, vb) = runs
-    if sa != sb:
-        raise VitacError(f"{fa} and {fb} were run on different episode seeds, so they cannot be paired; "
-                         "evaluate both with the same --seed and --episodes")
-    return dict(paired_bootstrap(va, vb, n_resamples, seed), key=key)

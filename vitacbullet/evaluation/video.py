@@ -1,15 +1,18 @@
 """MP4 writing (imageio-ffmpeg ships its own ffmpeg binary, so this works offline)."""
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
+
+from vitacbullet.errors import VitacError, run_script
+from vitacbullet.io import write_png_atomic
 
 
 def write_mp4(path, frames, fps: float = 20.0) -> Path:
     """Write uint8 (H, W, 3) frames as H.264; odd sizes are padded to even (yuv420p needs them)."""
-    import imageio.v2 as imageio
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
@@ -35,11 +38,6 @@ def stack_frames(video, steps, out) -> Path:
     For looking at a failure without scrubbing a video: e.g. an evaluation episode at a few steps.
         python -m vitacbullet.evaluation.video VIDEO.mp4 --steps 100 160 470 --out FRAMES.png
     """
-    import imageio.v2 as imageio
-
-    from vitacbullet.errors import VitacError
-    from vitacbullet.io import write_png_atomic
-
     video = Path(video)
     if not video.is_file():
         raise VitacError(f"no video at {video}; evaluation writes them under OUT/videos/ with --video K")
@@ -59,10 +57,6 @@ def stack_frames(video, steps, out) -> Path:
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    from vitacbullet.errors import run_script
-
     p = argparse.ArgumentParser(description="stack frames of an episode video into one PNG")
     p.add_argument("video")
     p.add_argument("--steps", type=int, nargs="+", required=True, help="frame indices (control steps)")

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vitacbullet.io import write_bytes_atomic
+
 
 def _mesh(verts, tris) -> dict:
     return {"vertices": np.asarray(verts, dtype=float).tolist(),
@@ -77,8 +79,6 @@ def box_ring_mesh(outer: float, inner: float, height: float, segments: int = 64)
 
 def write_obj(mesh: dict, path) -> None:
     """Write a mesh from this module as a Wavefront OBJ (for a URDF ``<mesh filename=...>`` visual)."""
-    from vitacbullet.io import write_bytes_atomic
-
     v = np.asarray(mesh["vertices"], float)
     f = np.asarray(mesh["indices"], int).reshape(-1, 3) + 1
     lines = [f"v {a:.7g} {b:.7g} {c:.7g}" for a, b, c in v] + [f"f {a} {b} {c}" for a, b, c in f]

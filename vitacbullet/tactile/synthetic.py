@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from vitacbullet.errors import check_choice
+
 MARKER_KINDS = ("dense", "sparse")
 
 
@@ -62,8 +64,6 @@ class MarkerPattern:
     def __init__(self, kind: str, hw=(120, 160), rng: np.random.Generator | None = None,
                  spacing: float | None = None, radius: float | None = None,
                  background=(150, 170, 200), marker_rgb=(30, 30, 40)):
-        from vitacbullet.errors import check_choice
-
         check_choice("marker kind", kind, MARKER_KINDS)
         rng = np.random.default_rng(0) if rng is None else rng
         h, w = self.hw = tuple(int(v) for v in hw)

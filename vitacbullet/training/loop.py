@@ -25,18 +25,18 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-
 from torchrl.record import CSVLogger
 from tqdm import tqdm
 
 from vitacbullet.algorithms.common.base import policy_class
-from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, fixed_batches, load_dataset, split_by_episode
+from vitacbullet.algorithms.common.train_presets import PRESETS
+from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, dataset_info, fixed_batches, load_dataset,
+                                      split_by_episode)
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import holds_dir, read_json, write_json_atomic
-from vitacbullet.training import checkpoint as ckpt
-from vitacbullet.training.presets import PRESETS
 from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision
+from vitacbullet.training import checkpoint as ckpt
 
 
 def cosine_with_warmup(warmup: int, total: int, floor: float = 0.0):
