@@ -21,6 +21,7 @@ EVAL = ["eval", "--checkpoint", "{dir}", "--out", "{out}"]
 BENCHMARK = ["benchmark", "--preset", "tiny", "--out", "{out}", "--tasks", "whiteboard_erasing"]
 TMC_VIDEO = ["tmc-video", "{file}", "--out", "{out}.mp4"]
 SNAPSHOT = ["snapshot", "--out", "{out}.png"]
+EXECUTOR_CHECK = ["executor-check", "--task", "whiteboard_erasing", "--out", "{out}.json"]
 
 CASES = {
     # zero and negative counts, bad sizes, non-numbers
@@ -46,6 +47,8 @@ CASES = {
     "eval-max-steps-0": (EVAL + ["--max-steps", "0"], "--max-steps"),
     "eval-n-action-steps-0": (EVAL + ["--n-action-steps", "0"], "--n-action-steps"),
     "eval-ensemble-coeff-nan": (EVAL + ["--ensemble-coeff", "nan"], "--ensemble-coeff"),
+    "executor-check-episodes-0": (EXECUTOR_CHECK + ["--episodes", "0"], "--episodes"),
+    "executor-check-max-steps-0": (EXECUTOR_CHECK + ["--episodes", "1", "--max-steps", "0"], "--max-steps"),
     "benchmark-episodes-0": (BENCHMARK + ["--episodes", "0"], "--episodes"),
     "benchmark-steps-0": (BENCHMARK + ["--steps", "0"], "--steps"),
     "benchmark-demo-episodes-0": (BENCHMARK + ["--demo-episodes", "0"], "--demo-episodes"),
@@ -77,6 +80,9 @@ CASES = {
     "eval-out-file": (["eval", "--checkpoint", "{dir}", "--out", "{file}"], "is a file, not a folder"),
     "benchmark-out-file": (["benchmark", "--preset", "tiny", "--out", "{file}"], "is a file, not a folder"),
     "benchmark-out-under-file": (["benchmark", "--preset", "tiny", "--out", "{file}/b"], "cannot be written"),
+    "executor-check-out-suffix": (EXECUTOR_CHECK[:3] + ["--episodes", "1", "--out", "{out}.txt"], "must end in .json"),
+    "executor-check-out-under-file": (EXECUTOR_CHECK[:3] + ["--episodes", "1", "--out", "{file}/c.json"],
+                                      "cannot be written"),
     "bench-out-folder": (["bench", "--out", "{dir}"], "is a folder"),
     "bench-out-under-file": (["bench", "--out", "{file}/b.json"], "cannot be written"),
     "tmc-video-out-under-file": (["tmc-video", "{file}", "--out", "{file}/t.mp4"], "cannot be written"),
@@ -111,6 +117,10 @@ CASES = {
     "eval-lighting": (EVAL + ["--lighting", "dark"], "unknown lighting mode 'dark'"),
     "eval-variation": (EVAL + ["--variation", "color"], "unknown variation 'color'"),
     "eval-executor": (EVAL + ["--executor", "stack"], "invalid choice: 'stack'"),
+    "executor-check-spec": (EXECUTOR_CHECK + ["--episodes", "1", "--executor", "ensemble:x"],
+                            "bad executor spec 'ensemble:x'"),
+    "executor-check-family": (EXECUTOR_CHECK + ["--episodes", "1", "--family", "gpt"], "unknown policy 'gpt'"),
+    "executor-check-task": (["executor-check", "--task", "juggling", "--episodes", "1"], "unknown task 'juggling'"),
     "benchmark-preset": (["benchmark", "--preset", "huge", "--out", "{out}"], "unknown preset 'huge'"),
     "benchmark-task": (["benchmark", "--preset", "tiny", "--out", "{out}", "--tasks", "juggling"],
                        "unknown task 'juggling'"),

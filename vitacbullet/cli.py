@@ -24,6 +24,7 @@ COMMANDS = {
     "view": "view",
     "train": "train",
     "eval": "evaluate",
+    "executor-check": "executor_check",
     "benchmark": "benchmark",
     "compare": "compare",
     "bench": "bench",
