@@ -17,10 +17,20 @@ from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load
 from vitacbullet.data.synthetic import write_synthetic_dataset
 
 
+# (label, policy, options); the *_no_magnitude rows give the cost of the touch magnitude features
+# (algorithms/common/magnitude.py) against the same network without them
+MAGNITUDE_PAIRS = {"vitacmotor": "vitacmotor_no_magnitude", "dp_tmc": "dp_tmc_no_magnitude"}
+
+
 def _variants():
-    out = [("act", {}), ("act_t", {}), ("tactile_act", {}), ("vitacmotor", {}),
-           ("vitacmotor_concat", {"fusion": "concat"}), ("vitacmotor_cross_attn", {"fusion": "cross_attn"})]
-    out += [(n, {}) for n in ("dp", "policy_consensus") if n in policy_names()]
+    out = [("act", "act", {}), ("act_t", "act_t", {}), ("tactile_act", "tactile_act", {}),
+           ("vitacmotor", "vitacmotor", {}), ("vitacmotor_no_magnitude", "vitacmotor", {"touch_magnitude": False}),
+           ("vitacmotor_concat", "vitacmotor", {"fusion": "concat"}),
+           ("vitacmotor_cross_attn", "vitacmotor", {"fusion": "cross_attn"})]
+    if "dp" in policy_names():
+        out += [("dp", "dp", {}), ("dp_tmc", "dp", {"tactile_repr": "tmc"}),
+                ("dp_tmc_no_magnitude", "dp", {"tactile_repr": "tmc", "touch_magnitude": False})]
+    out += [(n, n, {}) for n in ("policy_consensus",) if n in policy_names()]
     return out
 
 
@@ -35,8 +45,7 @@ def run(quick: bool = False) -> dict:
         td, meta = load_dataset(path)
         info = dataset_info(td, meta)
         obs = td[:1].clone()
-        for label, options in _variants():
-            name = label.split("_concat")[0].split("_cross")[0]
+        for label, name, options in _variants():
             try:
                 cls = policy_class(name)
             except (ImportError, AttributeError):
@@ -57,9 +66,13 @@ def run(quick: bool = False) -> dict:
                 act_ms[k].append(min(_time_ms(fn) for _ in range(2)))
     med = lambda d: {k: round(statistics.median(v[1:]), 1) for k, v in d.items()}
     out = {"train_step_ms": med(step_ms), "act_latency_ms": med(act_ms)}
+    # per-round ratios (the rows of a round ran back to back), warm-up round dropped
+    ratio = lambda a, b: round(statistics.median(x / y for x, y in zip(step_ms[a][1:], step_ms[b][1:])), 3)
     if "vitacmotor" in steps and "tactile_act" in steps:
-        out["vitacmotor_over_tactile_act_train_step"] = round(
-            statistics.median(a / b for a, b in zip(step_ms["vitacmotor"][1:], step_ms["tactile_act"][1:])), 3)
+        out["vitacmotor_over_tactile_act_train_step"] = ratio("vitacmotor", "tactile_act")
+    cost = {a: ratio(a, b) for a, b in MAGNITUDE_PAIRS.items() if a in steps and b in steps}
+    if cost:
+        out["touch_magnitude_train_step_ratio"] = cost
     if skipped:
         out["policies_skipped"] = skipped
     return out

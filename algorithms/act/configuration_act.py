@@ -8,6 +8,8 @@
 
 ``tactile_repr`` for ``act`` (Table 3): none | raw (tactile RGB) | cumulative (("flow",pad,"cumulative"), 2 ch) |
 tmc (1 ch); ``act`` with raw builds the same token groups, and so the same network, as ``tactile_act``.
+Touch groups (tactile, TMC, flow; ACT + T's pooled tactile) also carry each pad's magnitude features
+(``touch_magnitude``, algorithms/common/magnitude.py): the GroupNorm ResNets alone are blind to input scale.
 ViTacMotor shares this configuration and its presets (algorithms/vitacmotor/configuration_vitacmotor.py).
 """
 from __future__ import annotations
@@ -15,7 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from vitacbullet.algorithms.common.base import PolicyConfig
+from vitacbullet.algorithms.common.base import PolicyConfig, check_bool
+from vitacbullet.algorithms.common.encoders import NORMS
 from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.schema import TACTILE_REPRS
@@ -57,6 +60,7 @@ ACT_PRESETS = {
 @dataclass
 class ACTConfig(PolicyConfig):
     presets: ClassVar[dict] = ACT_PRESETS
+    legacy_defaults: ClassVar[dict] = {"touch_magnitude": False}
     not_options: ClassVar[frozenset] = frozenset({"policy", "preset", "cameras", "pads", "proprio_dim", "action_dim"})
     # policy -> (its default tactile_repr, the ones it accepts)
     tactile_choices: ClassVar[dict] = {"act": ("none", TACTILE_REPRS), "act_t": ("raw", ("raw",)),
@@ -82,6 +86,13 @@ class ACTConfig(PolicyConfig):
     resnet_width: int = 16
     corr_resnet_width: int = 0  # ResNet width for the 1-2 channel TMC/flow maps (0 = resnet_width)
     backbone_norm: str = "group"  # from scratch, no pretrained BN statistics; GroupNorm has no train/eval gap
+    # Log-scale magnitude features of each pad's touch input added to that pad's tokens (ACT + T: to the
+    # state input), since the GroupNorm ResNets are blind to input scale (algorithms/common/magnitude.py).
+    # False rebuilds the scale-invariant networks of before (same weights and outputs for the same seed).
+    touch_magnitude: bool = True
+    # Norm of the touch backbones (tactile, TMC/flow); backbone_norm="batch" still makes every backbone
+    # BatchNorm, and ACT + T's tactile images go through the camera ResNet, so they follow backbone_norm.
+    touch_norm: str = "group"
     decoder_semantics: str = "all_layers"
     action_frame: str = "absolute"
     tactile_ref: str = "none"
@@ -109,6 +120,9 @@ class ACTConfig(PolicyConfig):
         check_choice("executor", self.executor, ("ensemble", "queue"))
         check_choice("action_frame", self.action_frame, ACTION_FRAMES)
         check_choice("tactile_ref", self.tactile_ref, TACTILE_REFS)
+        check_choice("backbone_norm", self.backbone_norm, NORMS)
+        check_choice("touch_norm", self.touch_norm, NORMS)
+        check_bool("touch_magnitude", self.touch_magnitude)
         if self.hidden % self.heads:
             raise VitacError(f"hidden {self.hidden} must be divisible by heads {self.heads}")
         return self

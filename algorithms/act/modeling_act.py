@@ -1,7 +1,8 @@
 """ACT (Zhao et al. 2023) as a CVAE policy: ACT*, ACT + T and TactileACT; ViTacMotor builds on it.
 
-Forward pass: images → ResNet-18 (per modality) → 1×1 conv → tokens with 2D sine positions;
-[z, proprio] state tokens; a DETR post-norm transformer encoder (ViTacMotor swaps in its fusion
+Forward pass: images → ResNet-18 (per modality) → 1×1 conv → tokens with 2D sine positions; a touch
+pad's tokens also get its log-scale magnitude features added (``touch_magnitude``; ACT + T concatenates
+them to the pooled tactile feature in the state input); [z, proprio] state tokens; a DETR post-norm transformer encoder (ViTacMotor swaps in its fusion
 encoder, algorithms/vitacmotor/); an ACT decoder whose K learned queries cross-attend the
 encoder output and regress the normalized action chunk. Training: L1 over valid (non-padded)
 entries + β·KL (summed over latent dims, mean over batch); z = 0 at inference.
@@ -20,6 +21,7 @@ from vitacbullet.algorithms.act.configuration_act import ACTConfig
 from vitacbullet.algorithms.common.base import Policy, register_policy, subsample
 from vitacbullet.algorithms.common.encoders import ResNet18, resize
 from vitacbullet.algorithms.common.executor import ChunkPolicy
+from vitacbullet.algorithms.common.magnitude import TouchMagnitude
 from vitacbullet.algorithms.common.normalize import Normalizer
 from vitacbullet.algorithms.common.transformer import detr_encoder
 from vitacbullet.data.dataset import action_chunks, first_frame_key, key_str, key_tuple
@@ -85,6 +87,8 @@ def repr_groups(cfg: ACTConfig) -> dict:
 
 IN_CHANNELS = {"rgb": 3, "tmc": 1, "flow": 2}
 MODALITY_ORDER = ("p", "I", "T", "Corr")
+TOUCH_MODALITIES = ("T", "Corr")  # the groups that get magnitude features (cameras keep scale invariance)
+TOUCH_BACKBONES = ("tactile", "corr")  # the ResNets touch_norm applies to (ACT + T's tactile uses "vision")
 
 
 @register_policy("act", "act_t", "tactile_act")
@@ -107,13 +111,18 @@ class ACTPolicy(ChunkPolicy, Policy):
             if g["backbone"] not in self.backbones:
                 # the scalar TMC / 2-channel flow maps carry far less than RGB: a narrower ResNet can suffice
                 width = cfg.corr_resnet_width if g["backbone"] == "corr" and cfg.corr_resnet_width else cfg.resnet_width
-                self.backbones[g["backbone"]] = ResNet18(IN_CHANNELS[g["kind"]], width, cfg.backbone_norm)
+                touch = g["backbone"] in TOUCH_BACKBONES and cfg.backbone_norm != "batch"
+                self.backbones[g["backbone"]] = ResNet18(IN_CHANNELS[g["kind"]], width,
+                                                         cfg.touch_norm if touch else cfg.backbone_norm)
         c_feat = cfg.resnet_width * 8
         self.token_proj = nn.ModuleDict({g["name"]: nn.Conv2d(self.backbones[g["backbone"]].out_channels, d, 1)
                                          for g in self.groups if not g["pooled"]})
+        # touch groups get magnitude features (width d) per pad; a pooled group's go into the state input
+        mag_groups = [g for g in self.groups if cfg.touch_magnitude and g["modality"] in TOUCH_MODALITIES]
         n_pooled = sum(len(g["keys"]) for g in self.groups if g["pooled"])
+        n_pooled_mag = sum(len(g["keys"]) for g in mag_groups if g["pooled"])
         p = cfg.proprio_dim
-        self.state_proj = self.make_state_proj(p + n_pooled * c_feat, d)
+        self.state_proj = self.make_state_proj(p + n_pooled * c_feat + n_pooled_mag * d, d)
         self.latent_proj = nn.Linear(cfg.latent_dim, d)
         self.state_pos = nn.Parameter(torch.randn(2, d) * 0.02)  # ACT's additional_pos_embed for [z, proprio]
         n_tok_groups = sum(not g["pooled"] for g in self.groups)
@@ -140,6 +149,9 @@ class ACTPolicy(ChunkPolicy, Policy):
                              else torch.zeros(0, dtype=torch.long), persistent=False)
         self.register_buffer("tmc_scale", torch.ones(1))  # fitted: std of TMC over training frames
         self.register_buffer("flow_scale", torch.ones(1))
+        # built last, so every other weight draws the same random numbers with touch_magnitude on or off
+        self.magnitude = nn.ModuleDict({g["name"]: TouchMagnitude(IN_CHANNELS[g["kind"]], g["kind"], d)
+                                        for g in mag_groups})
         obs_keys = ["proprio"] + [key_str(k) for g in self.groups for k in g["keys"]]
         # raw tactile images enter as differences from their reference frame (tactile_ref="first")
         self.ref_keys = sorted({k for g in self.groups if g["keys"][0][0] == "tactile" for k in g["keys"]}
@@ -216,6 +228,29 @@ class ACTPolicy(ChunkPolicy, Policy):
             x = x - self._image(obs.get(first_frame_key(k)), g["kind"], g["hw"])
         return x
 
+    def encode_group(self, g: dict, imgs: torch.Tensor, bsz: int) -> torch.Tensor:
+        """Group ``g``'s output from its backbone input ``imgs`` (n·B, C, h, w), one block of B per key:
+        a token map (B, d, h, n·w), or for a pooled group its features (B, n·(C_feat [+ d])).
+
+        A touch group's magnitude features (per pad) are added to every token of that pad, or
+        concatenated to the pad's pooled feature.
+        """
+        feat = self.backbones[g["backbone"]](imgs)  # (n·B, C, h, w)
+        n = len(g["keys"])
+        mag = self.magnitude[g["name"]](imgs).view(n, bsz, -1) if g["name"] in self.magnitude else None
+        if g["pooled"]:
+            pooled = feat.mean((2, 3)).view(n, bsz, -1)
+            if mag is not None:
+                pooled = torch.cat([pooled, mag], -1)
+            return pooled.permute(1, 0, 2).reshape(bsz, -1)
+        f = self.token_proj[g["name"]](feat)
+        _, d, h, w = f.shape
+        f = f.view(n, bsz, d, h, w)
+        if mag is not None:
+            f = f + mag[..., None, None]
+        # cameras side by side along width, as ACT concatenates them, so each camera gets its own x range
+        return f.permute(1, 2, 3, 0, 4).reshape(bsz, d, h, n * w)
+
     def _tokens(self, obs: TensorDict, z: torch.Tensor):
         """Encoder input tokens (B, S, d), positions (1, S, d), modality segments, pooled features."""
         bsz = z.shape[0]
@@ -223,18 +258,14 @@ class ACTPolicy(ChunkPolicy, Policy):
         gi = 0
         for g in self.groups:
             imgs = torch.cat([self._backbone_input(obs, g, k) for k in g["keys"]], 0)
-            feat = self.backbones[g["backbone"]](imgs)  # (n·B, C, h, w)
-            n = len(g["keys"])
+            f = self.encode_group(g, imgs, bsz)
             if g["pooled"]:
-                pooled.append(feat.mean((2, 3)).view(n, bsz, -1).permute(1, 0, 2).reshape(bsz, -1))
+                pooled.append(f)
                 continue
-            f = self.token_proj[g["name"]](feat)
             _, d, h, w = f.shape
-            # cameras side by side along width, as ACT concatenates them, so each camera gets its own x range
-            f = f.view(n, bsz, d, h, w).permute(1, 2, 3, 0, 4).reshape(bsz, d, h, n * w)
             toks.append(f.flatten(2).transpose(1, 2))
-            poss.append(sine_pos_2d(h, n * w, d).to(f) + self.group_embed[gi])
-            mods.append((g["modality"], h * n * w))
+            poss.append(sine_pos_2d(h, w, d).to(f) + self.group_embed[gi])
+            mods.append((g["modality"], h * w))
             gi += 1
         prop = self.proprio_norm(obs.get("proprio").float())
         state_in = torch.cat([prop, *pooled], -1) if pooled else prop

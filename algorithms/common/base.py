@@ -63,6 +63,12 @@ def policy_class(name: str) -> type:
     return _REGISTRY[name]
 
 
+def check_bool(what: str, value) -> None:
+    """A VitacError unless ``value`` is a bool (``--set x=False`` would otherwise be a truthy string)."""
+    if not isinstance(value, bool):
+        raise VitacError(f"{what} must be true or false, got {value!r}; write e.g. --set {what}=false")
+
+
 def subsample(n: int, max_frames: int) -> torch.Tensor:
     """Up to ``max_frames`` evenly spaced frame indices of ``n``: statistics of large maps on a budget."""
     return torch.linspace(0, n - 1, min(n, max_frames)).round().long().unique()
@@ -78,6 +84,9 @@ class PolicyConfig:
 
     presets: ClassVar[dict] = {p: {"model": {}, "train": {}} for p in PRESETS}
     not_options: ClassVar[frozenset] = frozenset({"preset", "proprio_dim", "action_dim"})
+    # Fields a saved config may lack (written before the field existed), with the value that rebuilds
+    # the network it was trained as; ``Policy.from_config`` fills them in.
+    legacy_defaults: ClassVar[dict] = {}
 
     def __post_init__(self):
         self.validate()
@@ -185,7 +194,7 @@ class Policy(nn.Module):
     @classmethod
     def from_config(cls, config: dict) -> "Policy":
         """The architecture of a saved ``config`` (config.json), untrained; load the weights next."""
-        cfg = cls.config_class.from_dict(config["model"])
+        cfg = cls.config_class.from_dict({**cls.config_class.legacy_defaults, **config["model"]})
         pol = cls(cfg, config.get("train"), config.get("obs_shapes"), config.get("task"))
         pol.config["options"] = config.get("options", {})
         return pol

@@ -13,6 +13,9 @@ import torch.nn.functional as F
 from torch import nn
 
 
+NORMS = ("group", "batch")
+
+
 def _norm(kind: str, c: int) -> nn.Module:
     if kind == "batch":
         return nn.BatchNorm2d(c)

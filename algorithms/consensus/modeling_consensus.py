@@ -1,9 +1,10 @@
 """Policy Consensus (Chen et al. 2025, "Multi-Modal Manipulation via Multi-Modal Policy Consensus").
 
 One diffusion expert per modality (vision: cameras + proprio; touch: tactile maps + proprio), each a
-``DiffusionNet``. A router MLP over the concatenated expert features gives one logit per expert,
-once per observation (not per diffusion step); the combined noise prediction Σ softmax(w)_i · ε_i is
-trained end to end (soft gating). ``PolicyConsensus.compose`` builds the fixed-weight composition of
+``DiffusionNet``; the touch expert's pad encoders also read magnitude features (``touch_magnitude``).
+A router MLP over the concatenated expert features gives one logit per expert, once per observation
+(not per diffusion step); the combined noise prediction Σ softmax(w)_i · ε_i is trained end to end
+(soft gating). ``PolicyConsensus.compose`` builds the fixed-weight composition of
 separately trained ``dp`` experts instead (no router), which must share one action normalization.
 """
 from __future__ import annotations
@@ -42,7 +43,8 @@ class ConsensusNet(nn.Module):
     def __init__(self, cfg: ConsensusConfig):
         super().__init__()
         if cfg.expert_configs:
-            cfgs = [DiffusionConfig.from_dict({k: v for k, v in c.items() if k != "policy"})
+            cfgs = [DiffusionConfig.from_dict({**DiffusionConfig.legacy_defaults,
+                                               **{k: v for k, v in c.items() if k != "policy"}})
                     for c in cfg.expert_configs]
             self.modalities = [f"expert{i}" for i in range(len(cfgs))]
         else:

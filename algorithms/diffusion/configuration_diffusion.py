@@ -3,7 +3,8 @@
 Defaults follow real-stanford/diffusion_policy (see /work/shared/notes/policies.md): observation
 horizon 2, prediction horizon 16, 8 executed actions, DDPM with 100 ``squaredcos_cap_v2`` steps,
 ε-prediction clipped to ±1, DDIM with 10 steps at inference, EMA (power 0.75, max 0.9999),
-GroupNorm ResNet-18 + spatial-softmax keypoints per camera, min–max normalization to [−1, 1],
+GroupNorm ResNet-18 + spatial-softmax keypoints per camera (tactile pads: plus their magnitude
+features, ``touch_magnitude``, which the reference lacks), min–max normalization to [−1, 1],
 AdamW lr 1e-4 (betas 0.95/0.999, weight decay 1e-6), cosine schedule with 500 warm-up steps.
 
 Training hyperparameters live in the policy's ``config["train"]`` (the loop's TRAIN_PRESETS updated
@@ -20,7 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from vitacbullet.algorithms.common.base import PolicyConfig
+from vitacbullet.algorithms.common.base import PolicyConfig, check_bool
+from vitacbullet.algorithms.common.encoders import NORMS
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.schema import CAMERAS, PADS, TACTILE_REPRS
 
@@ -44,6 +46,7 @@ ADAM_BETAS = (0.95, 0.999)
 @dataclass
 class DiffusionConfig(PolicyConfig):
     presets: ClassVar[dict] = DP_PRESETS
+    legacy_defaults: ClassVar[dict] = {"touch_magnitude": False}
 
     preset: str = "cpu"
     # --- observations -------------------------------------------------------------------
@@ -57,6 +60,11 @@ class DiffusionConfig(PolicyConfig):
     encoder_width: int = 16  # ResNet-18 stage-1 width (64 = the standard network)
     # One encoder for both tactile pads (they are the same sensor, mirrored) instead of one per pad.
     share_pad_encoder: bool = False
+    # Log-scale magnitude features of each pad's input concatenated to its keypoints: the GroupNorm ResNet
+    # and the keypoints are blind to input scale (algorithms/common/magnitude.py). False rebuilds the
+    # networks of before (same weights and outputs for the same seed).
+    touch_magnitude: bool = True
+    touch_norm: str = "group"  # norm of the tactile encoders' ResNets (the cameras' stay GroupNorm)
     num_keypoints: int = 16  # spatial-softmax keypoints per image
     feature_dim: int = 64  # per-image feature after the keypoint projection
     # --- horizons -----------------------------------------------------------------------
@@ -103,6 +111,8 @@ class DiffusionConfig(PolicyConfig):
         super().validate()
         check_choice("tactile_repr", self.tactile_repr, TACTILE_REPRS)
         check_choice("sampler", self.sampler, ("ddim", "ddpm"))
+        check_choice("touch_norm", self.touch_norm, NORMS)
+        check_bool("touch_magnitude", self.touch_magnitude)
         for cam in self.cameras:
             if not isinstance(cam, str):
                 raise VitacError(f"cameras must be names like 'third', got {cam!r}")

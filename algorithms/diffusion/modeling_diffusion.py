@@ -1,7 +1,8 @@
 """Diffusion Policy (Chi et al. 2023), the paper's DP* baseline, and the machinery Policy Consensus reuses.
 
 - ``DiffusionNet``: observation encoders (GroupNorm ResNet-18 + spatial-softmax keypoints, one per
-  camera and one per tactile pad) and the FiLM-conditioned 1-D U-Net; ``encode(obs) -> cond`` once per
+  camera and one per tactile pad; a pad's encoder also reads its input's magnitude features unless
+  ``touch_magnitude=False``) and the FiLM-conditioned 1-D U-Net; ``encode(obs) -> cond`` once per
   observation, ``denoise(x_t, t, cond) -> ε`` once per diffusion step.
 - ``DiffusionPolicyBase``: everything around a denoiser — normalization buffers, observation history,
   image preprocessing, the diffusion loss, DDIM/DDPM sampling, EMA weights for inference, and the
@@ -31,6 +32,7 @@ from vitacbullet.algorithms.common.base import Policy, register_policy, subsampl
 from vitacbullet.algorithms.common.ema import EMA
 from vitacbullet.algorithms.common.encoders import ResNet18, SpatialSoftmax, resize
 from vitacbullet.algorithms.common.executor import ChunkPolicy, predict_rows
+from vitacbullet.algorithms.common.magnitude import TouchMagnitude
 from vitacbullet.algorithms.common.normalize import Normalizer
 from vitacbullet.algorithms.common.schedulers import NoiseSchedule
 from vitacbullet.algorithms.diffusion.configuration_diffusion import ADAM_BETAS, DiffusionConfig
@@ -39,6 +41,7 @@ from vitacbullet.data.dataset import key_str
 from vitacbullet.errors import VitacError
 
 TACTILE_CHANNELS = {"raw": 3, "cumulative": 2, "tmc": 1}
+TACTILE_KINDS = {"raw": "rgb", "cumulative": "flow", "tmc": "tmc"}  # input kinds of algorithms/common/magnitude.py
 
 
 def tactile_key(repr_: str, pad: str) -> tuple:
@@ -67,18 +70,29 @@ def check_finite(name, x: torch.Tensor, where: str) -> None:
 
 
 class ImageEncoder(nn.Module):
-    """GroupNorm ResNet-18 → spatial-softmax keypoints → linear feature (robomimic/DP's VisualCore)."""
+    """GroupNorm ResNet-18 → spatial-softmax keypoints → linear feature (robomimic/DP's VisualCore).
 
-    def __init__(self, in_channels: int, width: int, num_kp: int, feature_dim: int):
+    ``magnitude`` (a touch input kind: rgb | tmc | flow): the input's log-scale magnitude statistics
+    (algorithms/common/magnitude.py) are concatenated to the keypoints before the linear feature, since
+    the ResNet and the keypoints are both blind to the input's scale.
+    """
+
+    def __init__(self, in_channels: int, width: int, num_kp: int, feature_dim: int, norm: str = "group",
+                 magnitude: str | None = None):
         super().__init__()
-        self.backbone = ResNet18(in_channels, width, norm="group")
+        self.backbone = ResNet18(in_channels, width, norm=norm)
         self.pool = SpatialSoftmax(self.backbone.out_channels, num_kp)
-        self.out = nn.Linear(self.pool.out_features, feature_dim)
+        self.magnitude = TouchMagnitude(in_channels, magnitude) if magnitude else None  # no weights of its own
+        n_mag = self.magnitude.out_features if magnitude else 0
+        self.out = nn.Linear(self.pool.out_features + n_mag, feature_dim)
 
     def forward(self, x):
+        k = self.pool(self.backbone(x))
+        if self.magnitude is not None:
+            k = torch.cat([k, self.magnitude(x)], -1)
         # no activation after the projection, as in robomimic's VisualCore: a ReLU here left about half
         # of the features of a cpu-preset checkpoint at zero for every input (dead, so no gradient)
-        return self.out(self.pool(self.backbone(x)))
+        return self.out(k)
 
 
 class DiffusionNet(nn.Module):
@@ -97,8 +111,12 @@ class DiffusionNet(nn.Module):
                 continue
             name = self.encoder_name(key)
             if name not in self.encoders:
-                ch = 3 if key[0] == "pixels" else TACTILE_CHANNELS[cfg.tactile_repr]
-                self.encoders[name] = ImageEncoder(ch, cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim)
+                if key[0] == "pixels":  # cameras keep their scale-invariant encoder (lighting)
+                    self.encoders[name] = ImageEncoder(3, cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim)
+                else:
+                    self.encoders[name] = ImageEncoder(
+                        TACTILE_CHANNELS[cfg.tactile_repr], cfg.encoder_width, cfg.num_keypoints, cfg.feature_dim,
+                        cfg.touch_norm, TACTILE_KINDS[cfg.tactile_repr] if cfg.touch_magnitude else None)
             self.groups.setdefault(name, []).append(key)
             per_step += cfg.feature_dim
         self.cond_dim = per_step * cfg.n_obs_steps

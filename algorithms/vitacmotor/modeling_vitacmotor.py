@@ -4,6 +4,8 @@ What it changes in ``ACTPolicy``: the tactile image and its motion correlation (
 flow) are two modalities with their own ResNets (T and Corr), proprio enters through an MLP, and the
 encoder fuses p / I / T / Corr by ``fusion``: MoT (per-modality weights, one global attention; the
 paper's eqs. 4–7), concat (one dense stack) or cross_attn (robot + vision and touch as two streams).
+T and Corr tokens carry their pad's magnitude features as ACT's touch groups do (``touch_magnitude``): TMC
+is the paper's force-magnitude cue, which a GroupNorm ResNet alone cannot see.
 """
 from __future__ import annotations
 
