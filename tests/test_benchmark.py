@@ -4,6 +4,7 @@ import json
 import pytest
 import torch
 
+import vitacbullet.benchmark.cells as bm
 from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.benchmark.tables import plan
 from vitacbullet.errors import VitacError
@@ -66,6 +67,16 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path, monkeypatch):
         Benchmark(tmp_path, resume=True, **kw).run(report_only=True)
     monkeypatch.undo()
     assert Benchmark(tmp_path, resume=True, **kw).run(report_only=True)["table1"] == rep["table1"]
+    # a cell of an older recipe (before cell.json held it: revision 1) is refused by a resumed run, and a
+    # report names the recipe its cells were made with
+    assert rec["recipe_revision"] == bm.RECIPE_REVISION == rep["table1"][0]["recipe_revision"]
+    rec.pop("recipe_revision")
+    marker.write_text(json.dumps(rec))
+    with pytest.raises(VitacError, match="was made with recipe revision 1, .*new --out"):
+        Benchmark(tmp_path, resume=True, **kw).run()
+    old = Benchmark(tmp_path, resume=True, **kw).run(report_only=True)
+    assert old["table1"][0]["recipe_revision"] == 1
+    assert "Recipe revision of these cells: 1" in (tmp_path / "benchmark.md").read_text()
 
 
 def test_cumulative_cells_get_their_own_flow_demos(tmp_path):
@@ -92,7 +103,6 @@ def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
     """``jobs=2`` runs cells in spawned processes; with the same torch thread count per training (the
     count changes numerics, so it is fixed per cell), every checkpoint and evaluation episode equals a
     one-job run's, each evaluation follows its own training, and the cells record their threads."""
-    import vitacbullet.benchmark.cells as bm
     from vitacbullet.training.checkpoint import load_weights, resolve_checkpoint
 
     kw = dict(preset="tiny", episodes=2, tasks=["whiteboard_erasing"], methods=["act", "tactile_act"],

@@ -98,13 +98,20 @@ class Benchmark:
         return kw
 
     # ---------------------------------------------------------------- cells
-    def _cell(self, path: Path, fn, task: str):
+    def _cell(self, path: Path, fn, task: str, recipe: bool = True):
+        """A cell: its record if finished, else ``fn(path)`` run and recorded. ``recipe``: the cell's result
+        depends on the policies' recipe (trainings and evaluations; not demos)."""
         marker = path / "cell.json"
         if marker.exists():
-            return _finished_cell(marker, task)
+            rec = _finished_cell(marker, task)
+            if recipe:
+                check_recipe_revision(rec, marker.parent)
+            return rec
         t = time.time()
         result = fn(path)
         rec = {"seconds": round(time.time() - t, 1), "result": result, "task_revision": task_class(task).revision}
+        if recipe:
+            rec["recipe_revision"] = RECIPE_REVISION
         write_json_atomic(marker, rec)
         return rec
 
@@ -227,8 +234,10 @@ class Benchmark:
                 if not marker.exists():  # only with report_only: a cell not run (yet)
                     rep.setdefault("missing", []).append([name, task, method, lighting, variation])
                     continue
-                rec = _finished_cell(marker, task)["result"]
+                cell = _finished_cell(marker, task)
+                rec = cell["result"]
                 row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
+                       "recipe_revision": cell.get("recipe_revision", 1),
                        "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
                        "failures": rec["failures"]}
                 if name == "robustness":
@@ -241,6 +250,21 @@ class Benchmark:
         rep["demos"] = demos
         rep["cell_seconds_total"] = round(cell_seconds, 1)
         return rep
+
+
+# The policies' recipe (their preset defaults) that trainings and evaluations are made with, recorded in each
+# such cell.json; a resumed benchmark refuses a finished cell of another recipe, so one table never mixes
+# recipes (--report-only still reads them, and the report names the revisions it holds).
+# 1: every cell up to commit 6a4df94 (touch encoders blind to magnitude); 2: touch_magnitude on (68b78ea).
+RECIPE_REVISION = 2
+
+
+def check_recipe_revision(rec: dict, cell: Path) -> None:
+    made = rec.get("recipe_revision", 1) if isinstance(rec, dict) else 1
+    if made != RECIPE_REVISION:
+        raise VitacError(f"benchmark cell {cell} was made with recipe revision {made}, but this version trains "
+                         f"with recipe revision {RECIPE_REVISION} (docs/policies.md: touch magnitude); use a new "
+                         "--out (or move that cell away to run it again)")
 
 
 def _finished_cell(marker: Path, task: str) -> dict:
