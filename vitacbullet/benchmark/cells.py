@@ -128,7 +128,7 @@ class Benchmark:
                                 env_kwargs=self.demo_env_kwargs(task), progress=self.progress).run()
             return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
 
-        self._cell(path, run, task)
+        self._cell(path, run, task, recipe=False)
         return path
 
     def demos_for(self, task: str, method: str) -> Path:
