@@ -8,6 +8,7 @@ import torch
 from vitacbullet.algorithms import policy_names
 from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_int
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.evaluation.during_training import TrainEval
 from vitacbullet.schema import FUSIONS, TACTILE_REPRS
 from vitacbullet.training.loop import train
 
@@ -29,6 +30,11 @@ def add_arguments(p):
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--eval-every", type=positive_int, default=None, metavar="K",
+                   help="roll the policy out every K steps and at the end (with --eval-episodes): "
+                        "OUT/train_eval.{json,png}, the best checkpoint by rollouts in OUT/best")
+    p.add_argument("--eval-episodes", type=positive_int, default=None, metavar="M",
+                   help="episodes per evaluation during training, on fixed seeds apart from `eval`'s")
 
 
 def parse_sets(items) -> dict:
@@ -67,10 +73,19 @@ def run(args) -> int:
     if args.tactile_repr is not None:
         check_choice("tactile representation", args.tactile_repr, TACTILE_REPRS)
         options["tactile_repr"] = args.tactile_repr
+    if (args.eval_every is None) != (args.eval_episodes is None):
+        raise VitacError("--eval-every and --eval-episodes go together: give both (e.g. --eval-every 500 "
+                         "--eval-episodes 10) or neither")
+    evaluator = TrainEval(args.eval_every, args.eval_episodes) if args.eval_every else None
     summary = train(args.policy, args.data, args.out, preset=args.preset, steps=args.steps, resume=args.resume,
-                    options=options, seed=args.seed, device=args.device, progress=not args.no_progress)
+                    options=options, seed=args.seed, device=args.device, progress=not args.no_progress,
+                    evaluator=evaluator)
     tr, va = summary.get("train") or {}, summary.get("val") or {}
     print(f"trained {args.policy} for {summary['steps_done']}/{summary['total_steps']} steps in "
           f"{summary['seconds']:.0f} s: train loss {tr.get('loss', float('nan')):.4f}"
           + (f", val loss {va['loss']:.4f}" if va else "") + f"; checkpoint {summary['checkpoint']}")
+    if evaluator is not None:
+        print(f"closed-loop success during training: {summary['train_eval_plot']} ({summary['train_eval']}); "
+              f"best step {summary['best_step']} (whole-task success {summary['best_success']:.0%}), "
+              f"checkpoint {summary['best']}")
     return 0

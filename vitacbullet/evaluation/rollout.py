@@ -5,6 +5,7 @@ worker; the policy acts on the whole batch and its executor is reset per env row
 episode ends. Episode k of an evaluation seeded S always starts from ``episode_seed(EVAL_BASE + S, k)``,
 whichever method, worker count or resume, so methods are compared on identical initial states.
 Every finished episode is written at once (``OUT/episodes/0007.json``): ``--resume`` keeps them.
+``evaluate_policy`` is the part that rolls out a policy already in memory (evaluation during training).
 """
 from __future__ import annotations
 
@@ -30,6 +31,10 @@ from vitacbullet.tasks import check_task_revision, failure_counts, failure_names
 from vitacbullet.training.checkpoint import load_policy
 
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
+# evaluation during training (vitacbullet/evaluation/during_training.py) picks checkpoints on these: apart
+# from the demos' seeds and from EVAL_BASE's, so the checkpoint it keeps is never chosen on the episodes
+# `vitacbullet eval` reports (both bases leave room for a million run seeds)
+TRAIN_EVAL_BASE = 2_000_000
 
 
 def env_kwargs_for(config: dict) -> dict:
@@ -119,28 +124,9 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     for f in ep_dir.glob("*.json"):
         r = read_json(f, "episode result")
         done[int(r["episode"])] = r
-    todo = [k for k in range(episodes) if k not in done]
-    env_kwargs = env_kwargs_for(cfg)
-    env_kwargs.update(lighting=lighting, variation=variation)
-    if max_steps:
-        env_kwargs["max_steps"] = max_steps
-    flows = any(k.startswith("flow/") for k in cfg["obs_keys"])
-    names = failure_names(tcls)
-    videos = {}
-    if todo:
-        w = min(workers, len(todo))
-        base = EVAL_BASE + int(seed)
-        skip = sorted(done)
-        fns = [functools.partial(make_eval_env, task, {"seed": base, "first": i, "stride": w, "skip": skip},
-                                 env_kwargs, flows) for i in range(w)]
-        env = _batched_env(fns)
-        try:
-            policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
-            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base,
-                     position, observe)
-        finally:
-            env.close(raise_if_closed=False)  # a spec check may fail before the workers start
-    results = [done[k] for k in sorted(done) if k < episodes]
+    results = evaluate_policy(policy, task, episodes, EVAL_BASE + int(seed), out, done=done, lighting=lighting,
+                              variation=variation, video=video, workers=workers, max_steps=max_steps,
+                              progress=progress, position=position, observe=observe)
     summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"), **_ensemble_setting(cfg),
                "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
@@ -151,6 +137,44 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     write_json_atomic(out / "results.json", summary)
     (out / "results.md").write_text(results_markdown(summary))
     return summary
+
+
+def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done: dict | None = None,
+                    lighting: str = "none", variation: str = "none", video: int = 0, workers: int = 1,
+                    max_steps: int | None = None, progress: bool = True, position: int | None = None,
+                    observe=None) -> list:
+    """Roll an in-memory ``policy`` out on episodes 0..episodes-1 of ``task``, episode k from
+    ``episode_seed(base, k)``, in the env layout of its data (``env_kwargs_for``); returns their records.
+
+    ``done``: records already finished (episode -> record, filled in place; those are not run again).
+    ``out``: each record is written to ``out/episodes/0007.json`` as it ends, and the first ``video``
+    episodes to ``out/videos``; None keeps the records in memory only (evaluation during training).
+    """
+    tcls = task_class(task)
+    done = {} if done is None else done
+    video = video if out is not None else 0
+    cfg = policy.config
+    todo = [k for k in range(episodes) if k not in done]
+    env_kwargs = env_kwargs_for(cfg)
+    env_kwargs.update(lighting=lighting, variation=variation)
+    if max_steps:
+        env_kwargs["max_steps"] = max_steps
+    flows = any(k.startswith("flow/") for k in cfg["obs_keys"])
+    names = failure_names(tcls)
+    videos = {}
+    if todo:
+        w = min(workers, len(todo))
+        skip = sorted(done)
+        fns = [functools.partial(make_eval_env, task, {"seed": base, "first": i, "stride": w, "skip": skip},
+                                 env_kwargs, flows) for i in range(w)]
+        env = _batched_env(fns)
+        try:
+            policy.check_obs_keys(env.observation_spec[0] if env.batch_size else env.observation_spec)
+            _rollout(env, policy, todo, episodes, done, names, out, video, videos, progress, tcls.stages, base,
+                     position, observe)
+        finally:
+            env.close(raise_if_closed=False)  # a spec check may fail before the workers start
+    return [done[k] for k in sorted(done) if k < episodes]
 
 
 def _ensemble_setting(cfg) -> dict:
@@ -205,7 +229,8 @@ def _rollout(env, policy, todo, episodes, done, names, out, video, videos, progr
                            "success": bool(nxt["success"][i]), "failure": names[int(nxt["failure"][i])],
                            "final_tcp": [round(float(x), 6) for x in nxt["proprio"][i, 7:10]],
                            "final": _scalar_privileged(nxt["privileged"][i])}
-                    write_json_atomic(out / "episodes" / f"{k:04d}.json", rec)
+                    if out is not None:
+                        write_json_atomic(out / "episodes" / f"{k:04d}.json", rec)
                     done[k] = rec
                     remaining.discard(k)
                     bar.update(1)

@@ -9,7 +9,9 @@ for AdamW and ``on_step_end`` after every step. ``policy.config["train"]`` holds
 
 Run directory (``--out``): ``checkpoints/step_<N>/{model.safetensors, config.json, train_state.pt}`` and
 ``checkpoints/latest.json`` (see vitacbullet/training/checkpoint.py; ``load_policy(out)`` follows latest.json),
-``logs/scalars/{train,val}/*.csv`` (torchrl CSVLogger; tensorboard too when installed), ``train_summary.json``.
+``logs/scalars/{train,val}/*.csv`` (torchrl CSVLogger; tensorboard too when installed), ``train_summary.json``,
+and with an ``evaluator`` (closed-loop rollouts every K steps, vitacbullet/evaluation/during_training.py)
+``train_eval.json``, ``train_eval.png`` and ``best/``, the checkpoint that acted best.
 config.json = ``policy.config`` + {"checkpoint": {step, format_version, versions}} and, set by this loop,
 ``data`` (path, episodes, train/val frames) and ``seed``; ``fit_stats``'s summary goes in ``normalization``.
 
@@ -74,8 +76,14 @@ def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) ->
 @holds_dir("out", "a training")
 def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
           options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
-          stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None) -> dict:
+          stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None,
+          evaluator=None) -> dict:
     """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
+
+    ``evaluator``: a ``TrainEval(every, episodes, ...)`` (vitacbullet/evaluation/during_training.py), called
+    with the policy every ``every`` steps and at the end to score it in closed loop; it leaves the
+    training's RNG untouched, so the weights are those of the same run without it. It is passed in, not
+    built here, because evaluation imports training's checkpoints (no cycle between the packages).
 
     ``position``: the progress bar's line (the benchmark's parallel jobs each draw on their own).
 
@@ -120,6 +128,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         model.fit_stats(train_td)
         state = None
     model.to(device)
+    if evaluator is not None:
+        evaluator.start(out, model.config, resume)  # before any step: a dataset without a task fails here
     hp = model.config["train"]
     total = int(steps if steps is not None else (state["total_steps"] if state else hp["steps"]))
     model.config["train"]["steps"] = total
@@ -187,20 +197,28 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
             val = validate(model, val_td, spec, int(hp["batch_size"]), int(hp["val_batches"]), device)
             for k, v in val.items():
                 logger.log_scalar(f"val/{k}", v, step=done)
+        if evaluator is not None and evaluator.due(done, total):
+            evaluator(model, done)
         if done % int(hp["save_every"]) == 0 or done == end:
             save(done)
     bar.close()
     if start >= end and not ckpt.has_checkpoint(out):
         save(end)
+    if evaluator is not None and end == total and evaluator.due(total, total):
+        evaluator(model, total)  # the last one, where a run killed after its last checkpoint missed it
     seconds = time.perf_counter() - t0
+    evals = evaluator.summary() if evaluator is not None else {}
     if start >= end and earlier.get("steps_done") == end:
+        if evals:
+            earlier = {**earlier, **evals}
+            write_json_atomic(out / "train_summary.json", earlier)
         return earlier  # a finished run resumed again: nothing trained, keep its record (and its times)
     summary = {"policy": policy, "preset": preset, "options": options, "steps_done": max(start, end),
                "total_steps": total, "train": last or earlier.get("train"), "val": val or earlier.get("val"),
                "seconds": seconds,
                # wall time over every invocation of this run (a killed and resumed run adds up)
                "seconds_total": seconds + prior,
-               "checkpoint": str(ckpt.resolve_checkpoint(out))}
+               "checkpoint": str(ckpt.resolve_checkpoint(out)), **evals}
     write_json_atomic(out / "train_summary.json", summary)
     return summary
 
