@@ -124,6 +124,26 @@ def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
         assert evals[1].parent.joinpath("settings.json").stat().st_mtime >= runs[1].joinpath("cell.json").stat().st_mtime
 
 
+def test_training_cells_get_an_equal_time_budget(tmp_path):
+    """The cpu preset's trainings run for TRAIN_BUDGET_S of optimizer steps each, their totals set from
+    their own measured step time and recorded in the cell; --steps turns the budget off."""
+    assert Benchmark(tmp_path / "a", preset="cpu", tasks=["whiteboard_erasing"], methods=["act"]).budget_s == \
+        bm.TRAIN_BUDGET_S["cpu"] == 1800
+    assert json.loads((tmp_path / "a" / "settings.json").read_text())["train_budget_s"] == 1800
+    assert Benchmark(tmp_path / "b", preset="cpu", steps=10, tasks=["whiteboard_erasing"]).budget_s is None
+    with pytest.raises(VitacError, match="--steps and --budget-minutes"):
+        Benchmark(tmp_path / "c", preset="cpu", steps=10, budget_minutes=5)
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=1,
+              tables=["table1"], max_steps=3, progress=False)
+    Benchmark(tmp_path / "d", budget_minutes=0.01, **kw).run()
+    cell = json.loads((tmp_path / "d" / "runs" / "whiteboard_erasing" / "act" / "cell.json").read_text())["result"]
+    b = cell["budget"]
+    assert b["seconds"] == 0.6 and cell["steps_done"] == max(10, round(0.6 / b["step_seconds"] / 10) * 10)
+    assert "an equal budget of 0.01 min of optimizer steps per cell" in (tmp_path / "d" / "benchmark.md").read_text()
+    Benchmark(tmp_path / "e", steps=2, **kw).run()
+    assert "fixed step count" in (tmp_path / "e" / "benchmark.md").read_text()
+
+
 def test_jobs_must_be_positive(tmp_path):
     with pytest.raises(VitacError, match="--jobs"):
         Benchmark(tmp_path, preset="tiny", jobs=0)

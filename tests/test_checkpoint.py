@@ -5,7 +5,8 @@ import os
 import pytest
 import torch
 
-from vitacbullet.training.checkpoint import (load_policy, load_weights, resolve_checkpoint, save_checkpoint)
+from vitacbullet.training.checkpoint import (load_policy, load_weights, read_config, resolve_checkpoint,
+                                          save_checkpoint)
 from vitacbullet.algorithms.act.modeling_act import ACTPolicy
 from vitacbullet.training.loop import train
 from vitacbullet.data.dataset import dataset_info, load_dataset
@@ -161,3 +162,24 @@ def test_grad_clip_zero_means_no_clipping(data, tmp_path):
     wa = load_file(str(resolve_checkpoint(tmp_path / "a") / "model.safetensors"))
     wb = load_file(str(resolve_checkpoint(tmp_path / "b") / "model.safetensors"))
     assert all(torch.equal(wa[k], wb[k]) for k in wa)  # 0 = off, not "multiply every gradient by 0"
+
+
+def test_a_time_budget_sets_the_total_and_trains_as_that_many_steps(tiny_demos, tmp_path):
+    """``budget_s`` times steps inside the warm-up and sets the total from them; the weights then equal a
+    plain run of that total (the warm-up's schedule does not depend on it), and a resumed run keeps it."""
+    data = tiny_demos[0]
+    torch.set_num_threads(1)
+    s = train("act", data, tmp_path / "budget", preset="tiny", budget_s=0.8, progress=False, stop_after=14)
+    b = s["budget"]
+    total = s["total_steps"]
+    assert b["seconds"] == 0.8 and b["probe_steps"] == [5, 10] and b["step_seconds"] > 0
+    assert total == max(10, round(0.8 / b["step_seconds"] / 10) * 10) and total != 200  # not the preset's
+    cfg = read_config(resolve_checkpoint(tmp_path / "budget"))
+    assert cfg["train"]["steps"] == total and cfg["train"]["budget"] == b
+    done = train("act", data, tmp_path / "budget", preset="tiny", progress=False, resume=True)
+    assert done["steps_done"] == total == done["total_steps"]
+    train("act", data, tmp_path / "plain", preset="tiny", steps=total, progress=False)
+    a, c = load_weights(resolve_checkpoint(tmp_path / "budget")), load_weights(resolve_checkpoint(tmp_path / "plain"))
+    assert all(torch.equal(a[k], c[k]) for k in a)
+    with pytest.raises(VitacError, match="budget needs no --steps"):
+        train("act", data, tmp_path / "both", preset="tiny", steps=5, budget_s=1.0, progress=False)

@@ -42,12 +42,22 @@ DEMO_SETTINGS = {
 }
 
 
+# Each training cell's budget of optimizer-step time per preset (None: the preset's step counts): the
+# cell's total steps come from its own measured step time (training/loop.py, budget_s), so methods are
+# compared at equal cost, not at equal steps. 30 min on one core (--jobs 2 on 2 cores) keeps the cpu tables
+# near 20 h of cell time (38 trainings; the former fixed counts took 4 to 80 min).
+TRAIN_BUDGET_S = {"tiny": None, "cpu": 1800.0, "paper": None}
+
+
 class Benchmark:
     def __init__(self, out, preset: str = "cpu", episodes: int = 15, tasks=None, methods=None, tables=None,
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
-                 jobs: int = 1, expert_options: dict | None = None):
+                 jobs: int = 1, expert_options: dict | None = None, budget_minutes: float | None = None,
+                 report_only: bool = False):
         check_choice("preset", preset, DEMO_SETTINGS)
+        if steps is not None and budget_minutes is not None:
+            raise VitacError("--steps and --budget-minutes both set the trainings' length; give one of them")
         if int(jobs) < 1 or int(workers) < 1:
             raise VitacError("--jobs and --workers must be at least 1")
         # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
@@ -58,6 +68,9 @@ class Benchmark:
         self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps
         self.workers, self.seed, self.progress, self.max_steps = workers, seed, progress, max_steps
         self.demo_episodes = demo_episodes
+        self.budget_s = (None if steps is not None else
+                         60.0 * budget_minutes if budget_minutes is not None else TRAIN_BUDGET_S[preset])
+        self.report_only = bool(report_only)
         self.cells = plan(tasks, methods, tables)
         if not self.cells:
             raise VitacError("nothing to run: the chosen --tasks/--methods/--tables share no table cell")
@@ -66,6 +79,10 @@ class Benchmark:
                     "demo_episodes": demo_episodes, "max_steps": max_steps}
         if self.expert_options:  # only when set, so that benchmarks from before the option still resume
             settings["expert_options"] = self.expert_options
+        if self.budget_s is not None:
+            settings["train_budget_s"] = self.budget_s
+        if self.report_only:  # it only reads finished cells, whatever settings made them (each records its own)
+            return
         if (self.out / "settings.json").exists():
             if not resume:
                 raise VitacError(f"{self.out} holds a benchmark already; pass --resume to continue it "
@@ -148,9 +165,11 @@ class Benchmark:
 
         def run(p):
             torch.set_num_threads(self.threads)
-            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
-                      options=dict(options), seed=self.seed, progress=self.progress, position=self.position)
-            return {**{k: s[k] for k in ("steps_done", "val") if k in s}, "threads": self.threads}
+            resume = has_checkpoint(p)
+            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=resume, options=dict(options),
+                      seed=self.seed, progress=self.progress, position=self.position,
+                      budget_s=None if resume else self.budget_s)
+            return {**{k: s[k] for k in ("steps_done", "val", "budget") if k in s}, "threads": self.threads}
 
         self._cell(path, run, task)
         return path
@@ -173,6 +192,7 @@ class Benchmark:
         finished cells alone (the rest are listed under "missing"), e.g. while a long run is going."""
         t0 = time.time()
         cells = list(dict.fromkeys(c for cs in self.cells.values() for c in cs))  # unique, in plan order
+        report_only = report_only or self.report_only
         if not report_only:  # one benchmark per --out at a time (a report-only run only reads the cells)
             with exclusive_dir(self.out, "a benchmark"):
                 if self.jobs > 1:
@@ -244,6 +264,14 @@ class Benchmark:
                     row.update(lighting=lighting, variation=variation)
                 rows.append(row)
             rep[name] = rows
+        trainings = {}  # each finished training cell's length: its budget (equal cost) or a fixed count
+        for task, method in dict.fromkeys(c[:2] for cs in self.cells.values() for c in cs):
+            marker = self.train_dir(task, method) / "cell.json"
+            if marker.exists():
+                res = read_json(marker, "benchmark cell")["result"]
+                trainings[f"{task}/{method}"] = {"steps": res.get("steps_done"),
+                                                  "budget_s": (res.get("budget") or {}).get("seconds")}
+        rep["trainings"] = trainings
         demos = {}
         for d in sorted((self.out / "demos").glob("*/cell.json")):
             demos[d.parent.name] = read_json(d, "benchmark cell")

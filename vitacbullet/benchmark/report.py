@@ -20,7 +20,7 @@ def _pct(v) -> str:
 
 def markdown(report: dict) -> str:
     lines = [f"Preset `{report['preset']}`, {report['episodes_per_cell']} evaluation episodes per cell. "
-             "Success rates in %, Wilson 95 % intervals in parentheses.", ""]
+             "Success rates in %, Wilson 95 % intervals in parentheses." + _training_caption(report), ""]
     for name in ("table1", "table2", "table3", "table4", "robustness"):
         rows = report.get(name)
         if not rows:
@@ -43,6 +43,20 @@ def markdown(report: dict) -> str:
         missing = (f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"])
         lines += ["Cells not run (yet): " + ", ".join(missing), ""]
     return "\n".join(lines) + "\n"
+
+
+def _training_caption(report: dict) -> str:
+    """How long the cells trained: an equal time budget (equal cost), or each preset's fixed step count."""
+    cells = list(report.get("trainings", {}).values())
+    if not cells:
+        return ""
+    budgets = {c["budget_s"] for c in cells}
+    if budgets == {None}:
+        return " Trainings: each method's fixed step count (the preset's), not an equal cost."
+    if None in budgets or len(budgets) > 1:
+        return " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
+    return (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
+            "method's steps set from its measured step time (benchmark.json, `trainings`).")
 
 
 def _condition(row) -> str:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from vitacbullet.benchmark.cells import Benchmark
-from vitacbullet.commands import nonneg_int, output_dir, positive_int
+from vitacbullet.commands import nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.commands.demos import parse_expert_options
 from vitacbullet.tasks import task_names
 
@@ -16,7 +16,11 @@ def add_arguments(p):
     p.add_argument("--methods", nargs="*", default=None, help="method names (see README: act, dp, vitacmotor_base, ...)")
     p.add_argument("--tables", nargs="*", default=None, help="table1 table2 table3 table4 robustness")
     p.add_argument("--episodes", type=positive_int, default=15, help="evaluation episodes per cell")
-    p.add_argument("--steps", type=positive_int, default=None, help="training steps per method (default: the preset's)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help="training steps per method (default: the cpu preset's time budget, else the preset's steps)")
+    p.add_argument("--budget-minutes", type=positive_float, default=None, metavar="M",
+                   help="minutes of optimizer steps per training cell, each method's steps set from its own "
+                        "measured step time (default: 30 at the cpu preset; none at tiny and paper)")
     p.add_argument("--demo-episodes", type=positive_int, default=None, help="demos per task (default: the paper's counts)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length limit")
     p.add_argument("--workers", type=positive_int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
@@ -37,8 +41,9 @@ def run(args) -> int:
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
                   seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),
-                  progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps)
-    b.run(report_only=args.report_only)
+                  progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps,
+                  budget_minutes=args.budget_minutes, report_only=args.report_only)
+    b.run()
     print((args.out / "benchmark.md").read_text())
     print(f"wrote {args.out / 'benchmark.json'}, {args.out / 'benchmark.md'} and bar charts in {args.out}")
     return 0

@@ -6,7 +6,7 @@ import json
 import torch
 
 from vitacbullet.algorithms import policy_names
-from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_int
+from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.evaluation.during_training import TrainEval
 from vitacbullet.schema import FUSIONS, TACTILE_REPRS
@@ -22,6 +22,9 @@ def add_arguments(p):
     p.add_argument("--out", required=True, type=output_dir("a training"), help="run directory (checkpoints, logs)")
     p.add_argument("--preset", default="cpu", help="tiny | cpu | paper (default: cpu)")
     p.add_argument("--steps", type=positive_int, default=None, help="total optimizer steps (default: the preset's)")
+    p.add_argument("--budget-minutes", type=positive_float, default=None, metavar="M",
+                   help="instead of --steps: about M minutes of optimizer steps, the total set from the run's own "
+                        "measured step time (recorded in config.json and train_summary.json)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out bit-exactly")
     p.add_argument("--fusion", default=None, help=f"vitacmotor fusion ablation: {' | '.join(FUSIONS)}")
     p.add_argument("--tactile-repr", default=None, help=f"tactile representation: {' | '.join(TACTILE_REPRS)}")
@@ -76,10 +79,12 @@ def run(args) -> int:
     if (args.eval_every is None) != (args.eval_episodes is None):
         raise VitacError("--eval-every and --eval-episodes go together: give both (e.g. --eval-every 500 "
                          "--eval-episodes 10) or neither")
+    if args.budget_minutes is not None and args.steps is not None:
+        raise VitacError("--budget-minutes and --steps both set the run's length; give one of them")
     evaluator = TrainEval(args.eval_every, args.eval_episodes) if args.eval_every else None
     summary = train(args.policy, args.data, args.out, preset=args.preset, steps=args.steps, resume=args.resume,
                     options=options, seed=args.seed, device=args.device, progress=not args.no_progress,
-                    evaluator=evaluator)
+                    evaluator=evaluator, budget_s=None if args.budget_minutes is None else 60 * args.budget_minutes)
     tr, va = summary.get("train") or {}, summary.get("val") or {}
     print(f"trained {args.policy} for {summary['steps_done']}/{summary['total_steps']} steps in "
           f"{summary['seconds']:.0f} s: train loss {tr.get('loss', float('nan')):.4f}"

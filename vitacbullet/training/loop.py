@@ -41,6 +41,10 @@ from vitacbullet.tasks import check_task_revision
 from vitacbullet.training import checkpoint as ckpt
 
 
+# the steps a budgeted run times (inside the warm-up, clipped to it): after the first ones' allocations
+BUDGET_PROBE = (5, 30)
+
+
 def cosine_with_warmup(warmup: int, total: int, floor: float = 0.0):
     def f(step: int) -> float:
         if step < warmup:
@@ -77,8 +81,14 @@ def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) ->
 def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
           options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
           stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None,
-          evaluator=None) -> dict:
+          evaluator=None, budget_s: float | None = None) -> dict:
     """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
+
+    ``budget_s`` (a new run without ``steps``): train for about this many seconds of optimizer steps. The
+    loop times steps ``BUDGET_PROBE`` of the run itself, inside the learning-rate warm-up (whose schedule
+    does not depend on the total), then sets the total to ``budget_s / step_seconds``, rounded to 10. So the
+    weights equal those of a ``steps=<that total>`` run, and the total and the measured step time are kept
+    in the config (``train.budget``) and the summary; a resumed run keeps its total.
 
     ``evaluator``: a ``TrainEval(every, episodes, ...)`` (vitacbullet/evaluation/during_training.py), called
     with the policy every ``every`` steps and at the end to score it in closed loop; it leaves the
@@ -91,6 +101,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     there; a later ``resume=True`` call finishes the run (used by the bit-exact resume test).
     """
     check_choice("preset", preset, PRESETS)
+    if budget_s is not None and (steps is not None or not budget_s > 0):
+        raise VitacError("a training budget needs no --steps and a positive number of seconds")
     out = Path(out)
     options = dict(options or {})
     if ckpt.has_checkpoint(out) and not resume:
@@ -132,6 +144,10 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         evaluator.start(out, model.config, resume)  # before any step: a dataset without a task fails here
     hp = model.config["train"]
     total = int(steps if steps is not None else (state["total_steps"] if state else hp["steps"]))
+    probe = None  # (first, end) steps timed to set the total from budget_s
+    if budget_s is not None and state is None:
+        end_p = max(1, min(BUDGET_PROBE[1], int(hp["warmup_steps"])))
+        probe = (min(BUDGET_PROBE[0], end_p - 1), end_p)
     model.config["train"]["steps"] = total
     spec = BatchSpec.from_config(model.config)
     gen = torch.Generator().manual_seed(seed + 1)
@@ -167,11 +183,13 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
 
     logger = _make_logger(out)
     end = total if stop_after is None else min(total, int(stop_after))
-    bar = tqdm(range(start, end), initial=start, total=end, desc=f"train {policy}", disable=not progress,
-               dynamic_ncols=True, position=position)
+    bar = tqdm(initial=start, total=end, desc=f"train {policy}", disable=not progress, dynamic_ncols=True,
+               position=position)
     model.train()
     last, t0, val = {}, time.perf_counter(), None
-    for step in bar:
+    t_probe, step = t0, start - 1
+    while step + 1 < end:
+        step += 1
         batch = sampler.sample().to(device)
         out_td = model.loss(batch)
         loss = _sum_losses(out_td)
@@ -187,6 +205,18 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         sched.step()
         model.on_step_end(step + 1)
         done = step + 1
+        if probe is not None and done == probe[0]:
+            t_probe = time.perf_counter()
+        if probe is not None and done == probe[1]:
+            per_step = (time.perf_counter() - t_probe) / (probe[1] - probe[0])
+            total = max(probe[1], int(round(budget_s / per_step / 10.0)) * 10)
+            end = total if stop_after is None else min(total, int(stop_after))
+            sched.lr_lambdas[0] = cosine_with_warmup(int(hp["warmup_steps"]), total)
+            model.config["train"].update(steps=total, budget={"seconds": float(budget_s), "step_seconds":
+                                                              round(per_step, 4), "probe_steps": list(probe)})
+            bar.total = end
+            bar.refresh()
+            probe = None
         if done % int(hp["log_every"]) == 0 or done == end:
             last = {k: float(v.detach()) for k, v in out_td.items()}
             last.update(loss=float(loss.detach()), grad_norm=float(gnorm), lr=sched.get_last_lr()[0])
@@ -201,6 +231,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
             evaluator(model, done)
         if done % int(hp["save_every"]) == 0 or done == end:
             save(done)
+        bar.update(1)
     bar.close()
     if start >= end and not ckpt.has_checkpoint(out):
         save(end)
@@ -214,7 +245,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
             write_json_atomic(out / "train_summary.json", earlier)
         return earlier  # a finished run resumed again: nothing trained, keep its record (and its times)
     summary = {"policy": policy, "preset": preset, "options": options, "steps_done": max(start, end),
-               "total_steps": total, "train": last or earlier.get("train"), "val": val or earlier.get("val"),
+               "total_steps": total, **({"budget": hp["budget"]} if "budget" in hp else {}),
+               "train": last or earlier.get("train"), "val": val or earlier.get("val"),
                "seconds": seconds,
                # wall time over every invocation of this run (a killed and resumed run adds up)
                "seconds_total": seconds + prior,
