@@ -133,3 +133,31 @@ def test_expert_never_pauses_after_the_grasp(env):
             break
     assert info["success"], f"the expert failed seed 3 ({info.get('failure')})"
     assert still == [], f"the commanded target stood still at steps {still[:10]}"
+
+
+def test_the_ladder_reports_each_rung_against_the_one_below(tmp_path):
+    import json
+
+    from studies.whiteboard_ladder import ladder, main
+
+    def results(name, finals, failures):
+        eps = [{"episode": k, "failure": fl, "final": {"max_board_force": f, "erased_fraction": e}}
+               for k, ((f, e), fl) in enumerate(zip(finals, failures))]
+        ok = sum(fl is None for fl in failures)
+        stage = {"successes": ok, "ci95": [0.0, 1.0]}
+        path = tmp_path / name / "results.json"
+        path.parent.mkdir()
+        path.write_text(json.dumps({"task": "whiteboard_erasing", "policy": "vitacmotor", "seeds": [1, 2, 3],
+                                    "per_episode": eps, "stages": {"whole_task": stage}, "failures": {}}))
+        return path.parent
+
+    low = results("low", [(11.0, 0.2), (7.0, 0.4), (2.0, 0.6)], ["excessive force", "timeout", "timeout"])
+    high = results("high", [(3.0, 1.0), (5.0, 1.0), (6.5, 0.9)], [None, None, "timeout"])
+    rows = ladder([("base", low), ("+ x", high)])
+    assert (rows[0]["above_window"], rows[0]["excessive_force"], rows[1]["above_window"]) == (2, 1, 1)
+    assert rows[0]["mean_erased_fraction"] == 0.4 and "vs_rung_below" not in rows[0]
+    assert rows[1]["vs_rung_below"]["diff"] == pytest.approx(0.5667, abs=1e-4)
+    assert main(["--out", str(tmp_path / "out" / "ladder"), f"base={low}", f"+ x={high}"]) == 0
+    assert "| + x | 2/3" in (tmp_path / "out" / "ladder.md").read_text()
+    assert (tmp_path / "out" / "ladder.png").stat().st_size > 0
+    assert main(["--out", str(tmp_path / "o2"), "no-equals-sign"]) == 2
