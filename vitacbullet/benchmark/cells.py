@@ -283,15 +283,17 @@ class Benchmark:
 # The policies' recipe (their preset defaults) that trainings and evaluations are made with, recorded in each
 # such cell.json; a resumed benchmark refuses a finished cell of another recipe, so one table never mixes
 # recipes (--report-only still reads them, and the report names the revisions it holds).
-# 1: every cell up to commit 6a4df94 (touch encoders blind to magnitude); 2: touch_magnitude on (68b78ea).
-RECIPE_REVISION = 2
+# 1: every cell up to commit 6a4df94 (touch encoders blind to magnitude); 2: touch_magnitude on (68b78ea);
+# 3: reactive executors (ACT family's ensemble coefficient -1, DP's and Policy Consensus's 1 action per
+# chunk) and an equal time budget per cpu training cell (TRAIN_BUDGET_S).
+RECIPE_REVISION = 3
 
 
 def check_recipe_revision(rec: dict, cell: Path) -> None:
     made = rec.get("recipe_revision", 1) if isinstance(rec, dict) else 1
     if made != RECIPE_REVISION:
         raise VitacError(f"benchmark cell {cell} was made with recipe revision {made}, but this version trains "
-                         f"with recipe revision {RECIPE_REVISION} (docs/policies.md: touch magnitude); use a new "
+                         f"with recipe revision {RECIPE_REVISION} (docs/policies.md: recipe revisions); use a new "
                          "--out (or move that cell away to run it again)")
 
 

@@ -116,7 +116,7 @@ def write_report(out, report: dict) -> None:
     recipes = sorted({r.get("recipe_revision", 1) for rows in report.values() if isinstance(rows, list)
                       for r in rows if isinstance(r, dict) and "stages" in r})
     if recipes:
-        md += f"\nRecipe revision of these cells: {', '.join(map(str, recipes))} (docs/policies.md, touch magnitude).\n"
+        md += f"\nRecipe revision of these cells: {', '.join(map(str, recipes))} (docs/policies.md, recipe revisions).\n"
     if "wall_seconds_this_run" in report:
         md += f"\nCell wall time (sum over cells): {report['cell_seconds_total'] / 3600:.2f} h.\n"
     (out / "benchmark.md").write_text(md)
