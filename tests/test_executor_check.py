@@ -97,26 +97,26 @@ def test_the_default_env_is_the_cpu_presets_demo_env():
 
 def test_family_defaults_come_from_the_config_classes():
     act, dp = family_executor("act"), family_executor("dp")
-    assert (act.kind, act.chunk_size, act.param) == ("ensemble", 25, -1.0)
-    assert (dp.kind, dp.chunk_size, dp.param) == ("queue", 16, 1)
+    assert (act.kind, act.chunk_size, act.param) == ("ensemble", 25, 0.01)
+    assert (dp.kind, dp.chunk_size, dp.param) == ("queue", 16, 8)
     assert family_executor("policy_consensus").name == dp.name
-    merged = resolve_executors(["act", "vitacmotor"], ["ensemble:25:-1", "queue:25:4"])
-    assert [(e.name, e.families) for e in merged] == [("ensemble:25:-1", ("act", "vitacmotor")),
+    merged = resolve_executors(["act", "vitacmotor"], ["ensemble:25:0.01", "queue:25:4"])
+    assert [(e.name, e.families) for e in merged] == [("ensemble:25:0.01", ("act", "vitacmotor")),
                                                       ("queue:25:4", ())]
 
 
-def test_every_default_executor_lets_the_expert_through_the_first_press():
+def test_a_newest_weighted_ensemble_lets_the_expert_through_the_first_press():
     """The failure the check was made for: ACT's own ensemble (c = 0.01, nearly a plain mean of 25 stale
-    chunks) lags the whiteboard expert's force control at its first press (contact at about step 90-100)
-    and it presses through the board (step 155 here); no family's default may (the whole check, every task
-    and 10 episodes: results/executor_check/)."""
+    chunks, still the ACT family's default) lags the whiteboard expert's force control at its first press
+    (contact at about step 90-100) and it presses through the board (step 155 here), where a newest-weighted
+    one (c = -1) and a queue of one action per chunk do not (every task, 10 episodes:
+    results/executor_check/)."""
     env = dict(TINY, max_steps=160)
-    specs = resolve_executors(["act", "dp", "policy_consensus"], ["ensemble:25:0.01"])
+    specs = resolve_executors(["act"], ["ensemble:25:-1", "queue:16:1"])
     res = executor_check("whiteboard_erasing", 1, specs, chunk_models=("hold",), env_kwargs=env, progress=False)
     failure = {r["executor"]: r["per_episode"][0]["failure"] for r in res["runs"]}
-    assert failure.pop("ensemble:25:0.01") == "excessive force"
+    assert failure == {"ensemble:25:0.01": "excessive force", "ensemble:25:-1": "timeout", "queue:16:1": "timeout"}
     assert res["direct"]["per_episode"][0]["failure"] == "timeout"  # cut at max_steps, nothing broken
-    assert set(failure) == {"ensemble:25:-1", "queue:16:1"} and set(failure.values()) == {"timeout"}
 
 
 @pytest.mark.parametrize("spec", ["ensemble", "stack:25:1", "ensemble:0:0.1", "ensemble:25:inf", "queue:4:5",

@@ -38,13 +38,6 @@ ACTION_FRAMES = ("absolute", "relative")
 # changed: marker motion and shading. "none" is the paper's raw image.
 TACTILE_REFS = ("none", "first")
 
-# The cpu and paper presets' temporal ensemble: weights exp(+i) over the stored chunks (i = 0 the oldest),
-# so the newest chunk has 63 % of the weight and the one before it 23 %. ACT's own 0.01 (nearly a plain mean
-# of 25 chunks, the newest 4 % of it) lags contact: the whiteboard expert run through it pressed through the
-# board at its first press in every episode; with this one it keeps 10/10 on all four tasks, held or
-# extrapolated chunks (results/executor_check/, docs/evaluation.md). tiny keeps ACT's for the tests.
-REACTIVE_ENSEMBLE_COEFF = -1.0
-
 # The family's presets: model sizes ("model") and training-loop entries that differ from the loop's own
 # table ("train"; none for this family).
 ACT_PRESETS = {
@@ -54,12 +47,12 @@ ACT_PRESETS = {
              "train": {}},
     "cpu": {"model": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
                           chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
-                          resnet_width=16, corr_resnet_width=8, ensemble_coeff=REACTIVE_ENSEMBLE_COEFF),
+                          resnet_width=16, corr_resnet_width=8),
             "train": {}},
     # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
     "paper": {"model": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
                             chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),
-                            corr_hw=(120, 160), resnet_width=64, ensemble_coeff=REACTIVE_ENSEMBLE_COEFF),
+                            corr_hw=(120, 160), resnet_width=64),
               "train": {}},
 }
 

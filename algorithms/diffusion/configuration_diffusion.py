@@ -29,22 +29,15 @@ from vitacbullet.schema import CAMERAS, PADS, TACTILE_REPRS
 # The family's presets: architecture ("model") and the training-loop entries that differ from the loop's
 # TRAIN_PRESETS ("train"; the reference: AdamW lr 1e-4, betas 0.95/0.999, weight decay 1e-6, 500 warm-up
 # steps, batch 64).
-# Actions run from each 16-step chunk at the cpu and paper presets: one, a new chunk every step. The
-# reference's 8 lag contact: the whiteboard expert run through a queue of 8 pressed through the board; 4
-# (extrapolated) broke 3 of 10 tubes and pressed through 3 of 10 boards; 2 kept 10/10 everywhere but one
-# lightbulb timeout (9/10, extrapolated), under the 95 % the check asks (results/executor_check/). One costs
-# a DDIM-10 chunk per step (about 37 ms on one core at cpu). tiny keeps 8 for the tests.
-REACTIVE_ACTION_STEPS = 1
 DP_PRESETS = {
     "tiny": {"model": dict(image_size=32, crop_size=28, tactile_size=(24, 32), encoder_width=8, num_keypoints=8,
                            feature_dim=16, down_dims=(32, 64), step_embed_dim=32),
              "train": dict()},
     # cpu: at 4000 steps DP grasped the eraser in none of 15 whiteboard episodes, at 9000 in 12 of 15.
-    "cpu": {"model": dict(n_action_steps=REACTIVE_ACTION_STEPS),
+    "cpu": {"model": dict(),
             "train": dict(lr=3e-4, weight_decay=1e-6, batch_size=32, steps=9000, warmup_steps=200)},
     "paper": {"model": dict(image_size=128, crop_size=116, tactile_size=(120, 160), encoder_width=64, num_keypoints=32,
-                            feature_dim=64, down_dims=(256, 512, 1024), step_embed_dim=128,
-                            n_action_steps=REACTIVE_ACTION_STEPS),
+                            feature_dim=64, down_dims=(256, 512, 1024), step_embed_dim=128),
               "train": dict(lr=1e-4, weight_decay=1e-6, batch_size=64, steps=100_000, warmup_steps=500)},
 }
 ADAM_BETAS = (0.95, 0.999)

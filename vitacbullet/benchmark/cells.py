@@ -284,8 +284,7 @@ class Benchmark:
 # such cell.json; a resumed benchmark refuses a finished cell of another recipe, so one table never mixes
 # recipes (--report-only still reads them, and the report names the revisions it holds).
 # 1: every cell up to commit 6a4df94 (touch encoders blind to magnitude); 2: touch_magnitude on (68b78ea);
-# 3: reactive executors (ACT family's ensemble coefficient -1, DP's and Policy Consensus's 1 action per
-# chunk) and an equal time budget per cpu training cell (TRAIN_BUDGET_S).
+# 3: an equal time budget per cpu training cell (TRAIN_BUDGET_S).
 RECIPE_REVISION = 3
 
 

@@ -26,9 +26,8 @@ def add_arguments(p):
                         "(default: the checkpoint's config)")
     p.add_argument("--n-action-steps", type=positive_int, default=None, help="actions run from each chunk with --executor queue")
     p.add_argument("--ensemble-coeff", type=finite_float, default=None, metavar="C",
-                   help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's: -1 at the "
-                        "cpu and paper presets, newest-weighted; ACT's 0.01, nearly a plain mean, before recipe "
-                        "revision 3); a negative C favours the newest chunks")
+                   help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
+                        "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
     p.add_argument("--no-progress", action="store_true")
 
