@@ -165,10 +165,10 @@ class Benchmark:
 
         def run(p):
             torch.set_num_threads(self.threads)
-            resume = has_checkpoint(p)
-            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=resume, options=dict(options),
-                      seed=self.seed, progress=self.progress, position=self.position,
-                      budget_s=None if resume else self.budget_s)
+            # a resumed training keeps the total its budget set (train ignores budget_s then)
+            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
+                      options=dict(options), seed=self.seed, progress=self.progress, position=self.position,
+                      budget_s=self.budget_s)
             return {**{k: s[k] for k in ("steps_done", "val", "budget") if k in s}, "threads": self.threads}
 
         self._cell(path, run, task)
