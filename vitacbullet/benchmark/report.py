@@ -52,7 +52,7 @@ def _training_caption(report: dict) -> str:
         return ""
     budgets = {c["budget_s"] for c in cells}
     if budgets == {None}:
-        return " Trainings: each method's fixed step count (the preset's), not an equal cost."
+        return " Trainings: a fixed step count per method (the preset's or --steps), not an equal cost."
     if None in budgets or len(budgets) > 1:
         return " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
     return (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
