@@ -36,6 +36,9 @@ class Task:
     # the expert's own numeric settings, {name: (low, high)}, passed to ``expert(rng, **options)``
     # (``vitacbullet demos --expert-option NAME=VALUE``); none by default
     expert_options: dict = {}
+    # control steps the demos go on past success (VitacEnv's after_success), so a demo does not end
+    # mid-motion at the instant the last stage is reached; evaluation still stops at success
+    demo_after_success: int = 0
     # set by register_task
     env_id: str | None = None  # the gymnasium id, None for a task without one
     default_demos: int = 0  # demos recorded when no count is given (the paper's Table 1 counts)

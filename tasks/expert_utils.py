@@ -81,18 +81,20 @@ class Mover:
             yield self._action(yaw, opening)
 
     def press(self, start, yaw, force, f_target: float, descend: float = 0.03, max_steps: int = 160,
-              gap=None, slow: float = 0.008, slow_below: float = 0.005):
+              fast: float | None = None, slow: float = 0.012):
         """Descend from ``start`` until the measured force reaches 90 % of the target, then return at once.
 
         No dwell at the target: the caller's next phase (the wipe) regulates the force while moving, and
         a dwell would be a pause the observation cannot time (whiteboard expert's docstring).
 
-        ``gap`` (optional, privileged): the held object's clearance above the surface (m). Below
-        ``slow_below`` the descent slows to ``slow`` m/s, so contact is made gently: at 3 cm/s the
-        contact damping alone would exceed a few newtons.
+        ``fast`` (m): descend at ``descend`` for this far below ``start``, then at ``slow`` m/s until
+        touch, so contact is made gently (at 3 cm/s the contact damping alone would exceed a few
+        newtons). The switch hangs on the commanded height alone, which proprio shows, never on the
+        hidden surface. None: ``descend`` until touch.
         """
         self.target = np.asarray(start, dtype=np.float64).copy()
         self.target[2] += self.bias[2]
+        z0 = self.target[2]
         self.pressing = True
         for _ in range(max_steps):
             f = force()
@@ -100,7 +102,7 @@ class Mover:
                 break
             if f >= 0.2:
                 v = 0.004
-            elif gap is not None and gap() < slow_below:
+            elif fast is not None and z0 - self.target[2] >= fast:
                 v = slow
             else:
                 v = descend

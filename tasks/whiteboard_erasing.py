@@ -59,6 +59,10 @@ class WhiteboardErasing(Task):
     stages = ("grasp_eraser", "first_erase", "second_erase", "whole_task")
     failures = ("excessive force", "dropped eraser")
     max_steps = 480
+    # 2: the expert's decisions became observable (nominal-board plan, a press that slows at a commanded
+    # height, re-wipes over visible ink) and the demos go on past success
+    revision = 2
+    demo_after_success = 10
 
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
@@ -203,14 +207,22 @@ class WhiteboardErasing(Task):
 
 FELT_CONTACT_POINTS = 4  # a flat press of the eraser's box on the board; the blind expert assumes the
 # nominal felt stiffness FELT_CONTACT_POINTS * BOARD_K, read when used so a --constant override applies
+APPROACH = 0.04  # m: a press starts this far above the nominal board surface at the stroke's start
+# m: the highest any stroke point of a randomized board can rise above the nominal surface (height, plus
+# tilt about x and y over the strokes' farthest reach); the press slows this far (+2 mm) above nominal
+SURFACE_RISE = HEIGHT_RANGE + np.sin(np.radians(TILT_RANGE_DEG)) * (0.08 + 0.105)
+REWIPES = 3  # extra strokes per region while any of its ink is still visible
 
 
 class _EraserExpert:
-    """Grasp, lift, then for each region: press to a target force and wipe two strokes with force feedback.
+    """Grasp, lift, then for each region: press to a target force and wipe two strokes with force
+    feedback, and wipe again over any ink still visible. Every decision hangs on what a policy observes:
+    the plan's heights are the nominal board's (the true height and tilt are below what the cameras
+    resolve), the press slows at a fixed commanded height (proprio) and stops at a force (touch), the
+    tilt is followed by force feedback, and a re-wipe is made where ink is left (the cameras).
 
-    ``blind``: the same plan without touch or the board's true pose. It plans on the nominal board
-    (no height offset, no tilt) and regulates a force it imagines from its depth below the nominal
-    surface, as a policy that saw the nominal board in every demonstration but cannot feel would.
+    ``blind``: the same plan without touch: it regulates a force it imagines from its depth below the
+    nominal surface, as a policy that saw the nominal board in every demonstration but cannot feel would.
     """
 
     def __init__(self, task: WhiteboardErasing, rng, blind: bool = False):
@@ -220,27 +232,33 @@ class _EraserExpert:
         self.mover = Mover(task.arm, rng, speed=0.22 * self.speed, force_gain=FORCE_GAIN)
         self.plan = self._plan()
 
-    def _board_pose(self):
-        if self.blind:
-            return np.array([*BOARD_XY, BOARD_HALF[2]]), np.array([0.0, 0.0, 0.0, 1.0])
-        return self.t.board_pos, self.t.board_quat
-
-    def _gap(self) -> float:
-        if not self.blind:
-            return self.t.eraser_gap()
-        z = self.t.rig.c.getBasePositionAndOrientation(self.t.eraser)[0][2]
-        return float(z - ERASER_HALF[2] - 2 * BOARD_HALF[2])
-
     def _force(self) -> float:
-        return FELT_CONTACT_POINTS * BOARD_K * max(0.0, -self._gap()) if self.blind else self.t.force
+        if not self.blind:
+            return self.t.force
+        z = self.t.rig.c.getBasePositionAndOrientation(self.t.eraser)[0][2]
+        depth = 2 * BOARD_HALF[2] - (z - ERASER_HALF[2])  # below the nominal surface
+        return FELT_CONTACT_POINTS * BOARD_K * max(0.0, depth)
 
-    def _board_point(self, local_xy, height):
-        pos, quat = self._board_pose()
-        rot = np.array(self.t.rig.c.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
-        return pos + rot @ np.array([local_xy[0], local_xy[1], BOARD_HALF[2] + height])
+    @staticmethod
+    def _board_point(local_xy, height):
+        """A point ``height`` above the nominal (untilted, unshifted) board surface."""
+        return np.array([BOARD_XY[0] + local_xy[0], BOARD_XY[1] + local_xy[1], 2 * BOARD_HALF[2] + height])
+
+    def _stroke(self, x0, x1, y):
+        above = self._board_point((x0, y), APPROACH)
+        yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
+        yield from self.mover.press(above, 0.0, self._force, self.f_target,
+                                    fast=APPROACH - SURFACE_RISE - 0.002)
+        yield from self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, self.f_target,
+                                   speed=0.06 * self.speed)
+        yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
+
+    def _ink_left(self, region: int) -> np.ndarray:
+        """Board-frame centres of the region's cells whose ink is still there (what the cameras show)."""
+        return self.t.cell_local[(self.t.cell_region == region) & ~self.t.erased]
 
     def _plan(self):
-        """A generator of (tcp target pos, yaw, opening, mode); mode 'pos' or 'force'."""
+        """A generator of actions: grasp, lift, two strokes per region, re-wipes, then hold."""
         c, t = self.t.rig.c, self.t
         epos = np.array(c.getBasePositionAndOrientation(t.eraser)[0])
         yaw = t.eraser_yaw + self.rng.normal(0, 0.02)
@@ -254,17 +272,17 @@ class _EraserExpert:
         # and an imitator that averages "hold" with "go on" holds for ever at the pause.
         lift = self._board_point((0, -0.12), 0.09)
         yield from self.mover.go(np.array([epos[0], epos[1], lift[2]]), yaw, 0.0, settle_max=0)
-        for (rx, ry) in REGIONS:
+        for r, (rx, ry) in enumerate(REGIONS):
             for k, dy in enumerate((-0.011, 0.011)):
                 dy += self.rng.normal(0, 0.002)
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
-                start = self._board_point((x0, ry + dy), 0.0)
-                above = start + np.array([0, 0, 0.04])
-                yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
-                yield from self.mover.press(above, 0.0, self._force, self.f_target, gap=self._gap)
-                end = self._board_point((x1, ry + dy), 0.0)
-                yield from self.mover.wipe(end, 0.0, self._force, self.f_target, speed=0.06 * self.speed)
-                yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
+                yield from self._stroke(x0, x1, ry + dy)
+            for _ in range(REWIPES):
+                left = self._ink_left(r)
+                if len(left) == 0:
+                    break
+                row = left[np.abs(left[:, 1] - left[0, 1]) < CELL / 2]  # the first row with ink left
+                yield from self._stroke(row[:, 0].min() - 0.03, row[:, 0].max() + 0.03, float(left[0, 1]))
         while True:
             yield from self.mover.hold(self.mover.target, 0.0, 0.0, steps=1)
 

@@ -472,8 +472,9 @@ def test_bulb_wrist_trace_replays_the_evaluation_episodes(tiny_demos, tiny_check
     train("dp", data, run, preset="tiny", steps=2, progress=False)  # DP: its noise is seeded per episode
     ev = evaluate(run, 3, tmp_path / "eval", max_steps=12, progress=False)
     tr = wrist_trace(run, 3, every=4, max_steps=12)
-    # episode 1 drops the bulb at step 3 (this policy is untrained): the replay must end it there too
-    assert [e["steps"] for e in tr["per_episode"]] == [e["steps"] for e in ev["per_episode"]] == [12, 3, 12]
+    # this untrained policy drops the bulb early in some episodes: the replay must end them there too
+    steps = [e["steps"] for e in ev["per_episode"]]
+    assert [e["steps"] for e in tr["per_episode"]] == steps and min(steps) < 12 == max(steps)
     for t, e in zip(tr["per_episode"], ev["per_episode"]):
         assert t["final_yaw_error_deg"] == pytest.approx(np.degrees(e["final"]["yaw_error"]), abs=0.06)
         assert len(t["wrist_deg_every_4"]) == -(-t["steps"] // 4) and t["wrist_deg_every_4"][0] == 0

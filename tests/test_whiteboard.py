@@ -71,7 +71,9 @@ def test_erased_fraction_per_region(env, monkeypatch):
     assert p["erased_fraction"] == pytest.approx((p["erased_region_1"] + p["erased_region_2"]) / 2)
 
 
-def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
+def test_both_experts_plan_on_the_nominal_board_and_only_the_sighted_one_feels(monkeypatch):
+    """The board's true height and tilt are hidden from a policy (below what the cameras resolve), so
+    the sighted expert plans on the nominal board too and finds the surface by touch alone."""
     import vitacbullet.tasks.whiteboard_erasing as wb
 
     blind = VitacEnv("whiteboard_erasing", expert="blind", **SMALL)
@@ -80,20 +82,66 @@ def test_blind_expert_plans_on_the_nominal_board(monkeypatch):
         ex, task = blind._expert, blind.task
         assert abs(task.dz) > 1e-3, "seed 4 should move the board off its nominal height"
         nominal_top = 2 * wb.BOARD_HALF[2]
-        assert ex._board_point((0.0, 0.0), 0.0)[2] == pytest.approx(nominal_top)
-        assert task.expert(np.random.default_rng(0))._board_point((0.0, 0.0), 0.0)[2] == \
-            pytest.approx(nominal_top + task.dz, abs=2e-4)  # the sighted expert uses the true board
-        # it "feels" only its own depth below the nominal surface, never the board's force
+        sighted = task.expert(np.random.default_rng(0))
+        for e in (ex, sighted):
+            assert e._board_point((0.0, 0.0), 0.0)[2] == pytest.approx(nominal_top)
+        # the press slows above the highest randomized surface, at a height proprio shows
+        top = nominal_top + task.dz + np.sin(np.abs(task.tilt)).sum() * 0.105
+        assert top < nominal_top + wb.SURFACE_RISE < nominal_top + wb.APPROACH
+        # the blind one "feels" only its own depth below the nominal surface, never the board's force
         task.force = 99.0
-        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, -ex._gap()))
+        assert sighted._force() == 99.0
+        z = task.rig.c.getBasePositionAndOrientation(task.eraser)[0][2]
+        depth = nominal_top - (z - wb.ERASER_HALF[2])
+        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, depth))
         monkeypatch.setattr(wb, "BOARD_K", 2 * wb.BOARD_K)  # as expert_tolerance --constant does
-        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, -ex._gap()))
+        assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, depth))
     finally:
         blind.close()
     with pytest.raises(VitacError, match="no touch-blind expert"):
         VitacEnv("tube_collection", expert="blind", **SMALL)
     with pytest.raises(VitacError, match="True, False or 'blind'"):
         VitacEnv("whiteboard_erasing", expert="yes", **SMALL)
+
+
+def test_the_expert_wipes_again_where_ink_is_left_and_the_demo_goes_on_past_success():
+    """A cell the planned strokes miss is wiped again (its ink is what the cameras show), and a demo
+    episode ends the task's demo_after_success steps after success, not mid-stroke."""
+    import vitacbullet.tasks.whiteboard_erasing as wb
+
+    after = wb.WhiteboardErasing.demo_after_success
+    assert after > 0
+    e = VitacEnv("whiteboard_erasing", expert=True, after_success=after, **SMALL)
+    try:
+        obs, info = e.reset(seed=3)
+        task, presses = e.task, []
+        press, under = e._expert.mover.press, task._cells_under_eraser
+        stubborn = int(np.flatnonzero(task.cell_region == 0)[0])
+
+        def counting_press(*a, **k):
+            presses.append(task._eraser_pose_in_board()[0][:2].copy())
+            return press(*a, **k)
+
+        def missed_by_the_planned_strokes():
+            u = under()
+            u[stubborn] &= len(presses) > 2  # region 0's two planned strokes leave this cell's ink
+            return u
+        e._expert.mover.press, task._cells_under_eraser = counting_press, missed_by_the_planned_strokes
+        success_at = None
+        for t in range(e.max_steps):
+            obs, _, term, trunc, info = e.step(info["privileged"]["expert_action"])
+            if info["success"] and success_at is None:
+                success_at = t
+            if term or trunc:
+                break
+        assert info["success"], f"the expert failed seed 3 ({info.get('failure')})"
+        assert len(presses) >= 5, "region 0 needs a third stroke, region 1 its two"
+        assert abs(presses[2][1] - task.cell_local[stubborn][1]) < wb.CELL / 2, "the re-wipe is on the cell's row"
+        assert t - success_at == after
+    finally:
+        e.close()
+    with pytest.raises(VitacError, match="after_success"):
+        VitacEnv("whiteboard_erasing", after_success=-1, **SMALL)
 
 
 def test_contact_summary_counts_touching_and_overshoot(tmp_path):

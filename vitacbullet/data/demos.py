@@ -55,7 +55,8 @@ def make_demo_env(task: str, schedule: dict, env_kwargs: dict):
     """Module-level so collectors can pickle it for worker processes."""
     cv2.setNumThreads(1)
     torch.set_num_threads(1)
-    return VitacTorchEnv(task, expert=True, attempt_schedule=schedule, **env_kwargs)
+    return VitacTorchEnv(task, expert=True, attempt_schedule=schedule,
+                         after_success=task_class(task).demo_after_success, **env_kwargs)
 
 
 def frame_bytes(env_kwargs: dict, flows: bool) -> int:
@@ -278,6 +279,7 @@ class DemoRecorder:
             "flows": self.flows,
             "action_noise": self.env_kwargs.get("action_noise", 0.0),  # DART noise on executed actions (rad)
             "expert_options": self.env_kwargs.get("expert_options", {}),  # the task expert's own settings
+            "after_success": task_class(self.task).demo_after_success,  # control steps kept past success
             "expert_success_rate": succ / len(considered), "attempted": len(considered),
             "kept": len(kept), "kept_attempts": kept, "failures": fails,
             "episode_lengths": [int((data["episode"] == i).sum()) for i in range(len(kept))],

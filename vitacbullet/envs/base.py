@@ -55,7 +55,7 @@ class VitacEnv(gym.Env):
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
                  max_steps: int | None = None, sensor: str | None = None, expert: bool | str = False,
                  render_mode: str | None = "rgb_array", action_noise: float = 0.0,
-                 expert_options: dict | None = None):
+                 expert_options: dict | None = None, after_success: int = 0):
         check_choice("lighting mode", lighting, LIGHTING_MODES)
         check_choice("variation", variation, VARIATIONS)
         if sensor is not None:
@@ -71,6 +71,11 @@ class VitacEnv(gym.Env):
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
         self.action_noise = check_action_noise(action_noise)
+        # control steps an episode goes on once it has succeeded (demos: the task's demo_after_success, so
+        # the demos do not end mid-motion); a failure in them still fails it, and evaluation keeps 0
+        if isinstance(after_success, bool) or not isinstance(after_success, int) or after_success < 0:
+            raise VitacError(f"after_success must be a whole number of control steps >= 0, got {after_success!r}")
+        self.after_success = after_success
         self.max_steps = int(max_steps or self.task.max_steps)
         self.rig = Rig(num_arms=self.task.num_arms, physics_hz=physics_hz, control_hz=control_hz,
                        camera_hw=camera_hw, tactile_hw=tactile_hw, sensor=sensor or self.task.sensor)
@@ -108,6 +113,7 @@ class VitacEnv(gym.Env):
         self.lighting = sample_lighting(lighting, rng_light, cameras=tuple(self.rig.cameras))
         self.rig.reset_sensors(rng_sensor)
         self._t = 0
+        self._success_at = None
         blind = {"blind": True} if self.expert_on == "blind" else {}
         self._expert = self.task.expert(rng_expert, **blind, **self.expert_options) if self.expert_on else None
         if self.action_noise > 0:  # its own stream, spawned only when used: noise-free episodes are unchanged
@@ -128,7 +134,11 @@ class VitacEnv(gym.Env):
         obs, tactile = self._observe()
         ev = self.task.evaluate()
         reward = float(np.mean([ev["stages"][s] for s in self.task.stages]))
-        terminated = bool(ev["success"] or ev["failure"] is not None)
+        if ev["success"] and self._success_at is None:
+            self._success_at = self._t
+        past = self._success_at is not None and (self._t - self._success_at >= self.after_success
+                                                 or self._t >= self.max_steps)
+        terminated = bool((ev["success"] and past) or ev["failure"] is not None)
         truncated = bool(not terminated and self._t >= self.max_steps)
         if truncated and ev["failure"] is None:
             ev = dict(ev, failure="timeout")
