@@ -39,6 +39,9 @@ class Task:
     # control steps the demos go on past success (VitacEnv's after_success), so a demo does not end
     # mid-motion at the instant the last stage is reached; evaluation still stops at success
     demo_after_success: int = 0
+    # DART noise (rad, VitacEnv's action_noise) the demos are recorded with unless told otherwise: a
+    # level the expert survives (diagnostics.expert_tolerance), so the demos show recoveries
+    demo_action_noise: float = 0.0
     # set by register_task
     env_id: str | None = None  # the gymnasium id, None for a task without one
     default_demos: int = 0  # demos recorded when no count is given (the paper's Table 1 counts)

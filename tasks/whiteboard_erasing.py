@@ -1,9 +1,9 @@
 """Whiteboard erasing (paper §4.1, dense sensor): grasp an eraser, then wipe two ink regions on a board.
 
-Why these numbers (measured with ``python -m vitacbullet.diagnostics.expert_tolerance`` and a touch-blind
-variant of the expert; README "whiteboard revision"): the board passes the force-feedback expert in 15 of
-15 episodes at 2, 4 and 6 mrad of joint noise (a learned policy's error is ~4 mrad), while a touch-blind
-expert completes 0 of 15, so erasing success is decided by sensing, not by luck.
+Why these numbers (measured with ``python -m vitacbullet.diagnostics.expert_tolerance`` and the
+touch-blind expert; docs/tasks.md "Why the whiteboard is as it is"): revision 2's force-feedback expert
+completes 20 of 20 episodes at 0 and 4 mrad of joint noise (a learned policy's error is ~4 mrad), the
+touch-blind expert 3 of 20, so erasing success is decided by sensing, not by luck.
 """
 from __future__ import annotations
 
@@ -63,6 +63,7 @@ class WhiteboardErasing(Task):
     # height, re-wipes over visible ink) and the demos go on past success
     revision = 2
     demo_after_success = 10
+    demo_action_noise = 0.004  # 20 / 20 at 4 mrad (docs/tasks.md, revision 2)
 
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c

@@ -37,6 +37,27 @@ def test_dataset_follows_the_contract(recorded):
         assert torch.count_nonzero(td["tmc", "left"][m][0]) == 0
     assert 0 < meta["expert_success_rate"] <= 1 and meta["attempted"] >= 2
     assert not (out / "episodes").exists()  # per-episode folders are folded into data/
+    # corrective data by default: the task's DART level, and each demo goes on past its success
+    from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing as WB
+    assert meta["action_noise"] == WB.demo_action_noise > 0 and meta["after_success"] == WB.demo_after_success > 0
+    for e in (0, 1):
+        done = td["stage", "second_erase"][td["episode"] == e]
+        assert int(done.sum()) == WB.demo_after_success + 1, "success, then demo_after_success more steps"
+
+
+def test_action_noise_zero_records_the_clean_expert(tmp_path):
+    import argparse
+
+    from vitacbullet.commands.demos import add_arguments, env_kwargs_from
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    base = ["--task", "whiteboard_erasing", "--out", str(tmp_path / "d")]
+    assert "action_noise" not in env_kwargs_from(p.parse_args(base))  # the task's level, below
+    kw = env_kwargs_from(p.parse_args(base + ["--action-noise", "0"]))
+    assert kw["action_noise"] == 0.0
+    assert DemoRecorder("whiteboard_erasing", 1, tmp_path / "d", env_kwargs=kw).env_kwargs["action_noise"] == 0.0
+    assert DemoRecorder("whiteboard_erasing", 1, tmp_path / "e").env_kwargs["action_noise"] > 0
 
 
 def test_two_workers_give_byte_identical_data(recorded, tmp_path):

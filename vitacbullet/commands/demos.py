@@ -23,9 +23,10 @@ def add_arguments(p):
     p.add_argument("--camera-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))
     p.add_argument("--tactile-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))
     p.add_argument("--lighting", default="none", help="lighting randomization during recording")
-    p.add_argument("--action-noise", type=float, default=0.0, metavar="RAD",
+    p.add_argument("--action-noise", type=float, default=None, metavar="RAD",
                    help="DART-style noise injection: perturb the executed joint targets by correlated noise of "
-                        "this std (rad) while recording the expert's clean actions (default 0: off)")
+                        "this std (rad) while recording the expert's clean actions (default: the task's "
+                        "demo_action_noise, a level its expert survives; 0: off)")
     p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
                    help="a setting of the task's own expert, repeatable (lightbulb_insertion: off_fit_share=P, "
                         "the share of demos whose expert first misjudges the turn and recovers; default none)")
@@ -40,7 +41,7 @@ def env_kwargs_from(args) -> dict:
         kw["tactile_hw"] = tuple(args.tactile_hw)
     if getattr(args, "lighting", "none") != "none":
         kw["lighting"] = args.lighting
-    if getattr(args, "action_noise", 0.0):
+    if getattr(args, "action_noise", None) is not None:
         kw["action_noise"] = check_action_noise(args.action_noise)  # before anything is written to --out
     if getattr(args, "expert_option", None):
         kw["expert_options"] = check_expert_options(args.task, parse_expert_options(args.expert_option))

@@ -78,6 +78,8 @@ class DemoRecorder:
         self.task, self.n, self.out, self.seed = task, int(episodes), Path(out), int(seed)
         self.workers, self.flows, self.progress = int(workers), bool(flows), progress
         self.env_kwargs = dict(env_kwargs or {})
+        if "action_noise" not in self.env_kwargs and task_class(task).demo_action_noise > 0:
+            self.env_kwargs["action_noise"] = task_class(task).demo_action_noise  # corrective data by default
         self.max_attempts = int(max_attempt_factor * episodes + 10)
         self.settings = {"task": task, "episodes": self.n, "seed": self.seed, "flows": self.flows,
                          "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in self.env_kwargs.items()}}
