@@ -258,15 +258,16 @@ class LightbulbInsertion(Task):
                 "socket_pose": np.array([*self.socket_xy, self.socket_yaw], np.float32)}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng, off_fit_share: float = 0.0, off_fit_dart: float = 0):
+    def expert(self, rng, off_fit_share: float = 0.0, off_fit_dart: float = 0, blind: bool = False):
         """The demonstrator. ``off_fit_share``: the share of episodes (drawn per episode) in which its first
         turn misses the socket's yaw by OFF_FIT_DEG, so that the plug meets the socket off the fit and the
         demo shows the recovery (back off, turn, retry) that the policies' jams need. Without
         ``off_fit_dart`` the expert misjudges the turn, so its labels carry the wrong turn too; with
         ``off_fit_dart=1`` (DART-style) it judges right and only the executed wrist is off: the labels keep
         the right turn while the states are those of a missed one. At 0 (the default) the expert and its
-        random draws are those of revision 4."""
-        return _BulbExpert(self, rng, off_fit_share, bool(off_fit_dart))
+        random draws are those of revision 4. ``blind=True`` is the touch-blind probe (``expert_tolerance
+        --blind``)."""
+        return _BulbExpert(self, rng, off_fit_share, bool(off_fit_dart), blind)
 
 
 def _wrap(a: float) -> float:
@@ -277,10 +278,16 @@ class _BulbExpert:
     """Grasp the bulb at the nominal yaw, lift, carry it over the socket, turn it there (the wrist camera
     sees the socket's tongue), hold it upright, then lower the plug with force feedback: on a force rise
     without progress, lift a little and try the next yaw/position of a search; once in, push until the
-    light comes on."""
+    light comes on.
 
-    def __init__(self, task: LightbulbInsertion, rng, off_fit_share: float = 0.0, dart: bool = False):
-        self.t, self.rng = task, rng
+    ``blind``: the same plan without force feedback: it never feels the socket's push-back (no back-off,
+    no search) and pushes the plug by position, as if the contacts gave no force; it still sees the
+    light come on.
+    """
+
+    def __init__(self, task: LightbulbInsertion, rng, off_fit_share: float = 0.0, dart: bool = False,
+                 blind: bool = False):
+        self.t, self.rng, self.blind = task, rng, blind
         self.speed = float(rng.uniform(0.7, 1.0))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
         self.yaw_noise = float(rng.normal(0, np.radians(2.5)))  # error of the in-hand yaw estimate
@@ -384,10 +391,11 @@ class _BulbExpert:
         z = hover[2]
         pushing = 0
         while not t.lit:
+            force, contact = (0.0, 0.0) if self.blind else (t.force, t.contact_force)
             if t.depth() > SEATED_DEPTH - 0.0005 and pushing < 30:  # in: push on the contacts until they engage
                 pushing += 1
                 m.pressing = True  # height is force-controlled now: no position integral in z
-                z -= float(np.clip(0.0001 * (self.f_push - t.contact_force), -0.0003, 0.0003))
+                z -= float(np.clip(0.0001 * (self.f_push - contact), -0.0003, 0.0003))
             elif pushing >= 30:  # wedged in the slot short of the contacts: out, measure again, retry
                 pushing, m.pressing = 0, False
                 z = SOCKET_TOP + 0.003
@@ -396,7 +404,7 @@ class _BulbExpert:
                     yield m._action(self.yaw + dyaw, 0.0)
                 self.yaw, dyaw = self._estimate(), 0.0
                 continue
-            elif t.force > F_BACKOFF and t.depth() < NOT_IN and self.misjudge:  # off the fit: look again
+            elif force > F_BACKOFF and t.depth() < NOT_IN and self.misjudge:  # off the fit: look again
                 # an off-fit demo's recovery: lift clear of the socket's top, judge the turn again (now with
                 # the ordinary error) and make it at the hover's rate, then lower again; the search restarts
                 self.misjudge, dyaw, dxy, search = 0.0, 0.0, np.zeros(2), self._search_points()
@@ -409,7 +417,7 @@ class _BulbExpert:
                     m.target = self._tcp_for_tip(np.array([*self.socket[:2], z]))
                     yield m._action(old + _wrap(self.yaw - old) * k, 0.0)
                 continue
-            elif t.force > F_BACKOFF and t.depth() < NOT_IN:  # on the socket's top: no progress
+            elif force > F_BACKOFF and t.depth() < NOT_IN:  # on the socket's top: no progress
                 z = SOCKET_TOP + 0.0015
                 dyaw, dxy = next(search, (0.0, np.zeros(2)))
                 # the bulb may have turned in the grasp when it landed: estimate its yaw again
@@ -421,9 +429,9 @@ class _BulbExpert:
             else:
                 d = t.depth()
                 z -= (0.008 if -0.002 < d < 0.001 else 0.015) * self.speed * 0.05
-                if t.force < 0.3:
+                if force < 0.3:
                     self._upright(0.2)
-            m.target = self._tcp_for_tip(np.array([*(self.socket[:2] + dxy), z]), remeasure=t.force < 0.3)
+            m.target = self._tcp_for_tip(np.array([*(self.socket[:2] + dxy), z]), remeasure=force < 0.3)
             yield m._action(self.yaw + dyaw, 0.0)
         self.yaw += dyaw
         m.pressing = False

@@ -208,16 +208,22 @@ class TubeCollection(Task):
                 "rack_pose": np.array([*self.rack_xy, 0.0, *self.rack_quat], np.float32)}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng):
-        return _TubeExpert(self, rng)
+    def expert(self, rng, blind: bool = False):
+        """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``)."""
+        return _TubeExpert(self, rng, blind)
 
 
 class _TubeExpert:
     """Grasp the leaning tube, lift, tilt the tool so the tube is upright, then lower it through both holes
-    with force feedback (back off and spiral on contact), and let go above the rack's base."""
+    with force feedback (back off and spiral on contact), and let go above the rack's base.
 
-    def __init__(self, task: TubeCollection, rng):
-        self.t, self.rng = task, rng
+    ``blind``: the same plan without force feedback: it never feels a wall (no yielding, no search on
+    the plate). It keeps the in-hand pose estimate, which a real robot reads partly from touch, so it
+    is a generous touch-blind baseline.
+    """
+
+    def __init__(self, task: TubeCollection, rng, blind: bool = False):
+        self.t, self.rng, self.blind = task, rng, blind
         self.speed = float(rng.uniform(0.8, 1.2))
         self.mover = TiltMover(task.arm, rng, speed=0.22 * self.speed)
         self.est_noise = rng.normal(0, 0.0008, 3)  # error of the in-hand pose estimate (m)
@@ -283,9 +289,9 @@ class _TubeExpert:
         z = hover[2]
         while z > 0.012:
             near_plate = min(abs(z - UPPER_Z - PLATE_T / 2), abs(z - LOWER_Z - PLATE_T / 2)) < 0.008
-            lateral = t.force_vec[:2]
+            force, lateral = (0.0, np.zeros(2)) if self.blind else (t.force, t.force_vec[:2])
             comply += np.clip(0.001 * lateral, -0.0004, 0.0004)
-            if t.force > F_SEARCH:
+            if force > F_SEARCH:
                 if t.tube_ends()[0][2] > UPPER_Z - PLATE_T / 2:  # still above the first hole
                     z += 0.004
                     search = next(spiral, np.zeros(2))
@@ -296,7 +302,7 @@ class _TubeExpert:
                     yield m._action(self.yaw, 0.0)
                 continue
             z -= (0.008 if near_plate else 0.03) * self.speed * 0.05
-            if t.force < 0.3:  # no wall contact: keep the tube upright
+            if force < 0.3:  # no wall contact: keep the tube upright
                 self._upright(0.2)
             m.target = self._tcp_for_bottom(self.hole + np.array([*(search + comply), z]))
             yield m._action(self.yaw, 0.0)

@@ -98,6 +98,14 @@ def test_both_experts_plan_on_the_nominal_board_and_only_the_sighted_one_feels(m
         assert ex._force() == pytest.approx(wb.FELT_CONTACT_POINTS * wb.BOARD_K * max(0.0, depth))
     finally:
         blind.close()
+    import inspect
+
+    from vitacbullet.tasks import task_class
+    from vitacbullet.tasks.tube_collection import TubeCollection
+
+    for name in ("whiteboard_erasing", "tube_collection", "lightbulb_insertion", "pencil_sharpening"):
+        assert "blind" in inspect.signature(task_class(name).expert).parameters, name
+    monkeypatch.setattr(TubeCollection, "expert", lambda self, rng: None)  # a task without one
     with pytest.raises(VitacError, match="no touch-blind expert"):
         VitacEnv("tube_collection", expert="blind", **SMALL)
     with pytest.raises(VitacError, match="True, False or 'blind'"):

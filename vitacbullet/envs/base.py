@@ -66,7 +66,7 @@ class VitacEnv(gym.Env):
         if expert not in (True, False, "blind"):
             raise VitacError(f"expert must be True, False or 'blind', got {expert!r}")
         if expert == "blind" and "blind" not in inspect.signature(self.task.expert).parameters:
-            raise VitacError(f"{task} has no touch-blind expert (only whiteboard_erasing has one); drop 'blind'")
+            raise VitacError(f"{task} has no touch-blind expert (its expert() takes no 'blind'); drop 'blind'")
         self.expert_options = check_expert_options(task, expert_options)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
