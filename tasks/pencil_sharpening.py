@@ -43,6 +43,13 @@ BLOCK, BLADE = 1, 2  # the sharpener's links (sprung_body)
 SHARPENER_RGBA = (0.72, 0.18, 0.2, 1.0)
 BLADE_RGBA = (0.6, 0.62, 0.66, 1.0)
 HOLDER_RGBA = (0.25, 0.35, 0.6, 1.0)
+# the progress cue (revision 4): shavings fall out beside the sharpener, one more of SHAVINGS patches per
+# 1/SHAVINGS of progress, on the table on the third camera's side, so a policy that sees one frame can
+# tell when sharpening is done (the darkening tip is hidden in the hole)
+SHAVINGS = 6
+SHAVING_HALF = (0.005, 0.006, 0.002)
+SHAVINGS_AT = (0.0, 0.05)  # the strip's centre from the sharpener's rest centre (world x, y), m
+SHAVING_RGBA = (0.97, 0.88, 0.62, 1.0)  # pale wood, against the brown table
 
 
 @register_task(env_id="vitacbullet/PencilSharpening-v0", default_demos=40,
@@ -82,8 +89,9 @@ class PencilSharpening(Task):
     stages = ("insert_sharpening", "put_into_holder", "whole_task")
     failures = ("pencil broken", "dropped pencil")
     max_steps = 350
-    # 3: the pencil starts in the hand (docs/results_log.md holds revisions 1-2)
-    revision = 3
+    # 3: the pencil starts in the hand (docs/results_log.md holds revisions 1-2); 4: shavings show the
+    # sharpening progress to the cameras (docs/tasks.md)
+    revision = 4
 
     def load(self, rig) -> None:
         self.rig = rig
@@ -123,6 +131,8 @@ class PencilSharpening(Task):
         self.holder_xy = np.array(HOLDER_XY) + rng.uniform(-0.015, 0.015, 2)
         self.holder = boxes_body(c, cup((HOLDER_INNER, HOLDER_INNER), HOLDER_H), HOLDER_RGBA, (*self.holder_xy, 0.0))
         self.hold = self._start_in_hand(c, rng)
+        vis = c.createVisualShape(c.GEOM_BOX, halfExtents=SHAVING_HALF, rgbaColor=SHAVING_RGBA)
+        self.shavings = [c.createMultiBody(0, -1, vis, basePosition=[0, 0, -1]) for _ in range(SHAVINGS)]
         self.blade_sum, self.wall_sum, self.wall_vec_sum, self.n = 0.0, 0.0, np.zeros(3), 0
         self.blade_force, self.wall_force, self.wall_vec = 0.0, 0.0, np.zeros(3)
         self.progress = 0.0
@@ -224,10 +234,22 @@ class PencilSharpening(Task):
             self.progress = min(1.0, self.progress + 1.0 / SHARP_STEPS)
             colour = WOOD + (GRAPHITE - WOOD) * self.progress
             self.rig.c.changeVisualShape(self.pencil, 0, rgbaColor=colour.tolist())
+            self._show_shavings()
         if self.failure is None and (self.blade_force > F_BREAK or lateral > F_WALL_BREAK):
             self.failure = "pencil broken"
         if self.failure is None and self._stage_state.get("grasped") and self._dropped():
             self.failure = "dropped pencil"
+
+    def shavings_shown(self) -> int:
+        """How many shavings patches are out: progress in steps of 1/SHAVINGS (all of them once done)."""
+        return SHAVINGS if self.progress >= 1.0 else int(np.floor(self.progress * SHAVINGS + 1e-9))
+
+    def _show_shavings(self) -> None:
+        c = self.rig.c
+        for k in range(self.shavings_shown()):
+            x = self.sharp_xy[0] + SHAVINGS_AT[0] + (k - (SHAVINGS - 1) / 2) * 2.5 * SHAVING_HALF[0]
+            pos = [x, self.sharp_xy[1] + SHAVINGS_AT[1], SHAVING_HALF[2] + 0.0005]
+            c.resetBasePositionAndOrientation(self.shavings[k], pos, [0, 0, 0, 1])
 
     def _dropped(self) -> bool:
         """Let go outside the holder: on the table, or fallen over."""

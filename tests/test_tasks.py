@@ -232,6 +232,31 @@ def test_pencil_sharpening_needs_force_and_alignment():
         env.close()
 
 
+def test_pencil_progress_shows_as_shavings_and_the_expert_leaves_only_when_all_are_out():
+    """Revision 4: the hidden sharpening progress shows to the cameras as shavings beside the sharpener,
+    one patch per 1/SHAVINGS; the expert pulls out only once the last one is out, a cue a policy sees."""
+    from vitacbullet.tasks import pencil_sharpening as ps
+
+    env = VitacEnv("pencil_sharpening", expert=True, **SMALL)
+    try:
+        obs, info = env.reset(seed=3)
+        t, c, seen, left_at = env.task, env.task.rig.c, [], None
+        for n in range(env.max_steps):
+            obs, _, term, trunc, info = env.step(info["privileged"]["expert_action"])
+            out = sum(c.getBasePositionAndOrientation(b)[0][2] > 0 for b in t.shavings)
+            assert out == t.shavings_shown() == (ps.SHAVINGS if t.progress >= 1 else int(t.progress * ps.SHAVINGS + 1e-9))
+            seen.append(out)
+            if left_at is None and t.progress > 0 and t.depth() < 0:  # the tip came back out of the hole
+                left_at = n
+            if term or trunc:
+                break
+        assert info["success"], info["failure"]
+        assert seen == sorted(seen) and seen[-1] == ps.SHAVINGS
+        assert seen[left_at] == ps.SHAVINGS, "the expert left before the last shavings were out"
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize("task,body", [("tube_collection", "tube"), ("lightbulb_insertion", "bulb"),
                                        ("pencil_sharpening", "pencil")])
 def test_object_variation_changes_the_object(task, body):
