@@ -144,6 +144,26 @@ def test_training_cells_get_an_equal_time_budget(tmp_path):
     assert "fixed step count" in (tmp_path / "e" / "benchmark.md").read_text()
 
 
+def test_selection_by_rollouts_evaluates_each_trainings_best_checkpoint(tmp_path):
+    """--select-every K --select-episodes M: each training cell rolls its policy out during training (on
+    seeds apart from the evaluation's) and the evaluation cell evaluates RUN/best, the best of them."""
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=1,
+              tables=["table1"], max_steps=3, progress=False, steps=4)
+    rep = Benchmark(tmp_path, select=(2, 1), **kw).run()
+    run = tmp_path / "runs" / "whiteboard_erasing" / "act"
+    train_eval = json.loads((run / "train_eval.json").read_text())
+    assert [e["step"] for e in train_eval["evaluations"]] == [2, 4] and (run / "best").is_dir()
+    ev = next((tmp_path / "evals").rglob("settings.json"))
+    assert json.loads(ev.read_text())["checkpoint"] == str((run / "best").resolve())
+    assert rep["trainings"]["whiteboard_erasing/act"]["best_step"] == train_eval["best_step"]
+    assert "best checkpoint by rollouts" in (tmp_path / "benchmark.md").read_text()
+    assert json.loads((tmp_path / "settings.json").read_text())["select"] == {"every": 2, "episodes": 1}
+    with pytest.raises(VitacError, match="--resume"):  # another selection is another benchmark
+        Benchmark(tmp_path, resume=True, **kw)
+    with pytest.raises(VitacError, match="at least 1"):
+        Benchmark(tmp_path / "b", select=(0, 1), **kw)
+
+
 def test_jobs_must_be_positive(tmp_path):
     with pytest.raises(VitacError, match="--jobs"):
         Benchmark(tmp_path, preset="tiny", jobs=0)

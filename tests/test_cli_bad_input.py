@@ -64,6 +64,8 @@ CASES = {
     "benchmark-max-steps-neg": (BENCHMARK + ["--max-steps", "-5"], "--max-steps"),
     "benchmark-workers-0": (BENCHMARK + ["--workers", "0"], "--workers"),
     "benchmark-jobs-0": (BENCHMARK + ["--jobs", "0"], "--jobs"),
+    "benchmark-select-every-0": (BENCHMARK + ["--select-every", "0", "--select-episodes", "2"], "--select-every"),
+    "benchmark-select-alone": (BENCHMARK + ["--select-every", "100"], "go together"),
     "compare-resamples-0": (["compare", "{dir}", "{dir}", "--resamples", "0"], "--resamples"),
     "tmc-video-reference-neg": (TMC_VIDEO + ["--reference-frame", "-1"], "--reference-frame"),
     "tmc-video-fps-0": (TMC_VIDEO + ["--fps", "0"], "--fps"),

@@ -28,6 +28,7 @@ from vitacbullet.benchmark.tables import METHODS, TABLES, plan
 from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_expert_options
 from vitacbullet.errors import VitacError, check_choice
+from vitacbullet.evaluation.during_training import TrainEval
 from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import check_task_revision, task_class
@@ -54,7 +55,7 @@ class Benchmark:
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
                  jobs: int = 1, expert_options: dict | None = None, budget_minutes: float | None = None,
-                 report_only: bool = False):
+                 report_only: bool = False, select: tuple | None = None):
         check_choice("preset", preset, DEMO_SETTINGS)
         if steps is not None and budget_minutes is not None:
             raise VitacError("--steps and --budget-minutes both set the trainings' length; give one of them")
@@ -71,6 +72,11 @@ class Benchmark:
         self.budget_s = (None if steps is not None else
                          60.0 * budget_minutes if budget_minutes is not None else TRAIN_BUDGET_S[preset])
         self.report_only = bool(report_only)
+        # (K, M): every K training steps roll the policy out on M episodes of seeds disjoint from the
+        # evaluation's (train --eval-every K --eval-episodes M) and evaluate the best of them, RUN/best
+        self.select = None if select is None else (int(select[0]), int(select[1]))
+        if self.select is not None and min(self.select) < 1:
+            raise VitacError("--select-every and --select-episodes must be at least 1")
         self.cells = plan(tasks, methods, tables)
         if not self.cells:
             raise VitacError("nothing to run: the chosen --tasks/--methods/--tables share no table cell")
@@ -81,6 +87,8 @@ class Benchmark:
             settings["expert_options"] = self.expert_options
         if self.budget_s is not None:
             settings["train_budget_s"] = self.budget_s
+        if self.select is not None:  # only when set, so that benchmarks from before the option still resume
+            settings["select"] = {"every": self.select[0], "episodes": self.select[1]}
         if self.report_only:  # it only reads finished cells, whatever settings made them (each records its own)
             return
         if (self.out / "settings.json").exists():
@@ -165,11 +173,14 @@ class Benchmark:
 
         def run(p):
             torch.set_num_threads(self.threads)
+            evaluator = None if self.select is None else TrainEval(*self.select, seed=self.seed,
+                                                                   max_steps=self.max_steps)
             # a resumed training keeps the total its budget set (train ignores budget_s then)
             s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
                       options=dict(options), seed=self.seed, progress=self.progress, position=self.position,
-                      budget_s=self.budget_s)
-            return {**{k: s[k] for k in ("steps_done", "val", "budget") if k in s}, "threads": self.threads}
+                      budget_s=self.budget_s, evaluator=evaluator)
+            keep = ("steps_done", "val", "budget", "best_step", "best_success")
+            return {**{k: s[k] for k in keep if k in s}, "threads": self.threads}
 
         self._cell(path, run, task)
         return path
@@ -177,6 +188,9 @@ class Benchmark:
     def evaluate(self, task, method, lighting, variation) -> dict:
         ckpt = self.train(task, method)
         path = self.eval_dir(task, method, lighting, variation)
+
+        if self.select is not None:
+            ckpt = ckpt / "best"  # the training cell's best checkpoint by rollouts (train_eval.json)
 
         def run(p):
             r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
@@ -270,7 +284,8 @@ class Benchmark:
             if marker.exists():
                 res = read_json(marker, "benchmark cell")["result"]
                 trainings[f"{task}/{method}"] = {"steps": res.get("steps_done"),
-                                                  "budget_s": (res.get("budget") or {}).get("seconds")}
+                                                  "budget_s": (res.get("budget") or {}).get("seconds"),
+                                                  "best_step": res.get("best_step")}
         rep["trainings"] = trainings
         demos = {}
         for d in sorted((self.out / "demos").glob("*/cell.json")):

@@ -52,11 +52,16 @@ def _training_caption(report: dict) -> str:
         return ""
     budgets = {c["budget_s"] for c in cells}
     if budgets == {None}:
-        return " Trainings: a fixed step count per method (the preset's or --steps), not an equal cost."
-    if None in budgets or len(budgets) > 1:
-        return " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
-    return (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
-            "method's steps set from its measured step time (benchmark.json, `trainings`).")
+        text = " Trainings: a fixed step count per method (the preset's or --steps), not an equal cost."
+    elif None in budgets or len(budgets) > 1:
+        text = " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
+    else:
+        text = (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
+                "method's steps set from its measured step time (benchmark.json, `trainings`).")
+    if any(c.get("best_step") is not None for c in cells):
+        text += (" Each is evaluated at its best checkpoint by rollouts during training, on seeds apart from "
+                 "the evaluation's (`trainings`: best_step).")
+    return text
 
 
 def _condition(row) -> str:

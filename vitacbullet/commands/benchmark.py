@@ -4,6 +4,7 @@ from __future__ import annotations
 from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.commands import nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.commands.demos import parse_expert_options
+from vitacbullet.errors import VitacError
 from vitacbullet.tasks import task_names
 
 HELP = "run the paper's tables end to end (demos, training, evaluation) with resumable cells"
@@ -27,6 +28,11 @@ def add_arguments(p):
     p.add_argument("--jobs", type=positive_int, default=1,
                    help="training/evaluation cells run at once, each in its own process on cores/jobs threads "
                         "(2 on a 2-core machine: about twice the throughput; README)")
+    p.add_argument("--select-every", type=positive_int, default=None, metavar="K",
+                   help="roll each training out every K steps (with --select-episodes) on seeds apart from the "
+                        "evaluation's, and evaluate its best checkpoint by those rollouts (RUN/best)")
+    p.add_argument("--select-episodes", type=positive_int, default=None, metavar="M",
+                   help="episodes per rollout of --select-every")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--report-only", action="store_true",
@@ -38,11 +44,15 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    if (args.select_every is None) != (args.select_episodes is None):
+        raise VitacError("--select-every and --select-episodes go together: give both (e.g. --select-every 1000 "
+                         "--select-episodes 5) or neither")
+    select = None if args.select_every is None else (args.select_every, args.select_episodes)
     b = Benchmark(args.out, preset=args.preset, episodes=args.episodes, tasks=args.tasks, methods=args.methods,
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
                   seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps,
-                  budget_minutes=args.budget_minutes, report_only=args.report_only)
+                  budget_minutes=args.budget_minutes, report_only=args.report_only, select=select)
     b.run()
     print((args.out / "benchmark.md").read_text())
     print(f"wrote {args.out / 'benchmark.json'}, {args.out / 'benchmark.md'} and bar charts in {args.out}")
