@@ -92,6 +92,7 @@ class PencilSharpening(Task):
     # 3: the pencil starts in the hand (docs/results_log.md holds revisions 1-2); 4: shavings show the
     # sharpening progress to the cameras (docs/tasks.md)
     revision = 4
+    demo_action_noise = 0.004  # 20 / 20 at 0, 2 and 4 mrad on revision 4 (docs/tasks.md)
 
     def load(self, rig) -> None:
         self.rig = rig

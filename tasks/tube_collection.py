@@ -65,6 +65,7 @@ class TubeCollection(Task):
     stages = ("grasp_tube", "insert_1st_hole", "insert_2nd_hole", "whole_task")
     failures = ("tube broken", "dropped tube")
     max_steps = 400
+    demo_action_noise = 0.004  # the expert's 17 / 20 at 0, 18 / 20 at 2 and 17 / 20 at 4 mrad (docs/tasks.md)
 
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
