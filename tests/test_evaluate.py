@@ -21,7 +21,10 @@ def test_eval_writes_results_video_and_is_deterministic(tiny_checkpoint, tmp_pat
     assert a["episodes"] == 3 and set(a["stages"]) == {"grasp_eraser", "first_erase", "second_erase", "whole_task"}
     for s in a["stages"].values():
         assert 0.0 <= s["ci95"][0] <= s["success"] <= s["ci95"][1] <= 1.0
-    assert all(e["failure"] == "timeout" and e["steps"] == 8 for e in a["per_episode"])
+    # the limit ends every episode that no task failure ended first (this untrained policy can fling the
+    # eraser onto the board: "excessive force")
+    assert all(e["steps"] == 8 if e["failure"] == "timeout" else e["steps"] < 8 for e in a["per_episode"])
+    assert sum(e["failure"] == "timeout" for e in a["per_episode"]) >= 2
     assert all({"erased_fraction", "max_board_force"} <= set(e["final"]) for e in a["per_episode"])
     # same seeds -> same outcomes, whatever the worker count
     assert [e["final_tcp"] for e in a["per_episode"]] == [e["final_tcp"] for e in b["per_episode"]]
