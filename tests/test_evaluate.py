@@ -176,11 +176,12 @@ def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos,
     from vitacbullet.tasks.whiteboard_erasing import WhiteboardErasing
     from vitacbullet.training.loop import train
 
-    assert tiny_demos[1]["task_revision"] == WhiteboardErasing.revision == 1
-    monkeypatch.setattr(WhiteboardErasing, "revision", 2)
-    with pytest.raises(VitacError, match="revision 1 of task 'whiteboard_erasing'.*record the demos again"):
+    rev = WhiteboardErasing.revision
+    assert tiny_demos[1]["task_revision"] == rev
+    monkeypatch.setattr(WhiteboardErasing, "revision", rev + 1)
+    with pytest.raises(VitacError, match=f"revision {rev} of task 'whiteboard_erasing'.*record the demos again"):
         train("act", tiny_demos[0], tmp_path / "run", preset="tiny", steps=1, progress=False)
-    with pytest.raises(VitacError, match="revision 1 of task 'whiteboard_erasing'.*train it again"):
+    with pytest.raises(VitacError, match=f"revision {rev} of task 'whiteboard_erasing'.*train it again"):
         evaluate(tiny_checkpoint, 1, tmp_path / "eval", progress=False)
     assert not (tmp_path / "run").exists() and not (tmp_path / "eval" / "episodes").exists()
 

@@ -105,18 +105,19 @@ def test_family_defaults_come_from_the_config_classes():
                                                       ("queue:25:4", ())]
 
 
-def test_a_newest_weighted_ensemble_lets_the_expert_through_the_first_press():
+def test_a_newest_weighted_ensemble_keeps_up_with_the_expert_where_acts_lags():
     """The failure the check was made for: ACT's own ensemble (c = 0.01, nearly a plain mean of 25 stale
-    chunks, still the ACT family's default) lags the whiteboard expert's force control at its first press
-    (contact at about step 90-100) and it presses through the board (step 155 here), where a newest-weighted
-    one (c = -1) and a queue of one action per chunk do not (every task, 10 episodes:
-    results/executor_check/)."""
-    env = dict(TINY, max_steps=160)
+    chunks, still the ACT family's default) lags the expert. On revision 1 of the whiteboard it pressed
+    through the board at the first press; on revision 2's gentler press it does not any more, but on the
+    tube it has not grasped by step 150, where the expert acting directly, a newest-weighted ensemble
+    (c = -1) and a queue of one action per chunk have (results/executor_check/)."""
+    env = dict(TINY, max_steps=150)
     specs = resolve_executors(["act"], ["ensemble:25:-1", "queue:16:1"])
-    res = executor_check("whiteboard_erasing", 1, specs, chunk_models=("hold",), env_kwargs=env, progress=False)
-    failure = {r["executor"]: r["per_episode"][0]["failure"] for r in res["runs"]}
-    assert failure == {"ensemble:25:0.01": "excessive force", "ensemble:25:-1": "timeout", "queue:16:1": "timeout"}
-    assert res["direct"]["per_episode"][0]["failure"] == "timeout"  # cut at max_steps, nothing broken
+    res = executor_check("tube_collection", 1, specs, chunk_models=("hold",), env_kwargs=env, progress=False)
+    grasped = {r["executor"]: r["per_episode"][0]["stages"]["grasp_tube"] for r in res["runs"]}
+    assert grasped == {"ensemble:25:0.01": False, "ensemble:25:-1": True, "queue:16:1": True}
+    assert res["direct"]["per_episode"][0]["stages"]["grasp_tube"]
+    assert {r["per_episode"][0]["failure"] for r in res["runs"]} == {"timeout"}  # cut at max_steps, nothing broken
 
 
 @pytest.mark.parametrize("spec", ["ensemble", "stack:25:1", "ensemble:0:0.1", "ensemble:25:inf", "queue:4:5",
