@@ -151,11 +151,6 @@ class WhiteboardErasing(Task):
         lp, lq = pose_in_frame(c, self.board_pos, self.board_quat, *c.getBasePositionAndOrientation(self.eraser))
         return lp, c.getEulerFromQuaternion(lq.tolist())[2]
 
-    def eraser_gap(self) -> float:
-        """Clearance of the eraser's bottom above the board surface (m), in the board frame."""
-        lp, _ = self._eraser_pose_in_board()
-        return float(lp[2] - ERASER_HALF[2] - BOARD_HALF[2])
-
     def _cells_under_eraser(self) -> np.ndarray:
         lp, yaw = self._eraser_pose_in_board()
         d = self.cell_local - lp[:2]
