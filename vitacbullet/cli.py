@@ -21,6 +21,7 @@ from vitacbullet.errors import VitacError
 COMMANDS = {
     "quickstart": "quickstart",
     "demos": "demos",
+    "export": "export",
     "view": "view",
     "train": "train",
     "eval": "evaluate",
@@ -89,6 +90,7 @@ def main(argv=None) -> int:
     parser = build_parser(only=chosen)
     try:
         args = parser.parse_args(argv)
+        args._argv = argv  # the command line as typed (train --nproc re-runs it under torchrun)
     except _UsageError as e:
         return _refuse(chosen, f"{e}; see `{_prog(chosen)} --help`")
     if not hasattr(args, "_run"):

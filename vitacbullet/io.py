@@ -117,7 +117,8 @@ def exclusive_dir(path, what: str):
     (two trainings of one benchmark cell would interleave their checkpoints). It is an flock on the
     folder itself: nothing is written into it, and the kernel drops the lock when the process dies, so
     a ``--resume`` after a kill never meets a stale lock. A folder the block leaves empty is removed
-    again, so bad input leaves nothing behind. Where flock is missing (Windows), nothing is locked."""
+    again, so bad input leaves nothing behind. Where flock is missing (Windows), nothing is locked, nor
+    by the ranks > 0 of a torchrun training, whose rank 0 holds the folder for all of them."""
     path = check_output_dir(path, what)
     made = not path.exists()
     path.mkdir(parents=True, exist_ok=True)
@@ -125,7 +126,7 @@ def exclusive_dir(path, what: str):
         import fcntl
     except ImportError:  # pragma: no cover - not on POSIX
         fcntl = None
-    fd = os.open(path, os.O_RDONLY) if fcntl else None
+    fd = os.open(path, os.O_RDONLY) if fcntl and int(os.environ.get("RANK", "0")) == 0 else None
     try:
         if fd is not None:
             try:

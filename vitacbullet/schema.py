@@ -40,3 +40,16 @@ def action_reference_index(action_dim: int) -> list[int]:
 
 TACTILE_REPRS = ("raw", "cumulative", "tmc", "none")
 FUSIONS = ("mot", "concat", "cross_attn")
+
+
+def key_str(key) -> str:
+    """A (nested) key as ``a/b``."""
+    return key if isinstance(key, str) else "/".join(key)
+
+
+def key_tuple(key):
+    """A key as TensorDict takes it: a tuple for a nested key, a string for a top-level one."""
+    if isinstance(key, (tuple, list)):
+        return tuple(key) if len(key) > 1 else key[0]
+    parts = tuple(key.split("/"))
+    return parts if len(parts) > 1 else parts[0]

@@ -216,6 +216,11 @@ class Policy(nn.Module):
         """Called after every optimizer step (e.g. an EMA update)."""
 
     # ---- acting ------------------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        """Where the weights are (``load_policy(path, device)``); ``act`` moves observations there."""
+        return next(self.parameters()).device
+
     def predict_chunk(self, obs: TensorDict) -> torch.Tensor:
         """Action chunk (B, K, A) in env units."""
         raise NotImplementedError

@@ -181,6 +181,7 @@ class ChunkPolicy:
         _check_finite(obs, keys, "observation")
         if self.executor is None:
             self.set_executor()
+        obs = obs.to(self.device)
         if self.config.get("ref_keys"):
             if self.first_frames is None:
                 self.first_frames = FirstFrames([key_tuple(k) for k in self.config["ref_keys"]])
@@ -195,6 +196,7 @@ class ChunkPolicy:
         if not bool(torch.isfinite(action).all()):
             raise VitacError("the policy produced NaN/inf actions; the checkpoint is likely diverged "
                              "(check the training loss curve) or its normalization stats are broken")
+        action = action.to(td.device or "cpu")  # the env runs on the CPU
         td.set("action", action[0] if unbatched else action)
         return td
 

@@ -452,6 +452,7 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
             action = self.executor(obs.batch_size[0], lambda rows: self._predict_rows(hist, rows))
         finally:
             self.train(was_training)
+        action = action.to(td.device or "cpu")  # the env runs on the CPU
         td.set("action", action[0] if unbatched else action)
         return td
 

@@ -33,6 +33,7 @@ from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import check_task_revision, task_class
 from vitacbullet.training.checkpoint import has_checkpoint, read_config, resolve_checkpoint
+from vitacbullet.training.devices import resolve_device
 from vitacbullet.training.loop import train
 
 # demo recording per preset: camera resolution follows the policies' input size; tactile stays native
@@ -55,7 +56,7 @@ class Benchmark:
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
                  jobs: int = 1, expert_options: dict | None = None, budget_minutes: float | None = None,
-                 report_only: bool = False, select: tuple | None = None):
+                 report_only: bool = False, select: tuple | None = None, device: str = "cpu"):
         check_choice("preset", preset, DEMO_SETTINGS)
         if steps is not None and budget_minutes is not None:
             raise VitacError("--steps and --budget-minutes both set the trainings' length; give one of them")
@@ -72,6 +73,7 @@ class Benchmark:
         self.budget_s = (None if steps is not None else
                          60.0 * budget_minutes if budget_minutes is not None else TRAIN_BUDGET_S[preset])
         self.report_only = bool(report_only)
+        self.device = resolve_device(device)  # trainings and evaluations; outcomes can differ by device
         # (K, M): every K training steps roll the policy out on M episodes of seeds disjoint from the
         # evaluation's (train --eval-every K --eval-episodes M) and evaluate the best of them, RUN/best
         self.select = None if select is None else (int(select[0]), int(select[1]))
@@ -87,6 +89,8 @@ class Benchmark:
             settings["expert_options"] = self.expert_options
         if self.budget_s is not None:
             settings["train_budget_s"] = self.budget_s
+        if self.device != "cpu":  # only when set, so that benchmarks from before the option still resume
+            settings["device"] = self.device
         if self.select is not None:  # only when set, so that benchmarks from before the option still resume
             settings["select"] = {"every": self.select[0], "episodes": self.select[1]}
         if self.report_only:  # it only reads finished cells, whatever settings made them (each records its own)
@@ -178,7 +182,7 @@ class Benchmark:
             # a resumed training keeps the total its budget set (train ignores budget_s then)
             s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
                       options=dict(options), seed=self.seed, progress=self.progress, position=self.position,
-                      budget_s=self.budget_s, evaluator=evaluator)
+                      budget_s=self.budget_s, evaluator=evaluator, device=self.device)
             keep = ("steps_done", "val", "budget", "best_step", "best_success")
             return {**{k: s[k] for k in keep if k in s}, "threads": self.threads}
 
@@ -195,7 +199,8 @@ class Benchmark:
         def run(p):
             r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
                          workers=max(1, self.workers // self.jobs), seed=self.seed, resume=True,
-                         progress=self.progress, max_steps=self.max_steps, position=self.position)
+                         progress=self.progress, max_steps=self.max_steps, position=self.position,
+                         device=self.device)
             return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
 
         return self._cell(path, run, task)

@@ -5,6 +5,7 @@ import json
 
 from vitacbullet.commands import check_names, finite_float, input_path, nonneg_int, output_dir, positive_int
 from vitacbullet.evaluation.rollout import evaluate
+from vitacbullet.training.devices import add_device_argument
 
 HELP = "evaluate a checkpoint in its task: results.json / results.md with per-stage success, MP4 videos"
 
@@ -28,6 +29,7 @@ def add_arguments(p):
     p.add_argument("--ensemble-coeff", type=finite_float, default=None, metavar="C",
                    help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
                         "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
+    add_device_argument(p)
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
     p.add_argument("--no-progress", action="store_true")
 
@@ -37,7 +39,8 @@ def run(args) -> int:
     s = evaluate(args.checkpoint, args.episodes, args.out, lighting=args.lighting, variation=args.variation,
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
-                 executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff)
+                 executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff,
+                 device=args.device)
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
     print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 
 from vitacbullet.benchmark.cells import Benchmark
+from vitacbullet.training.devices import add_device_argument
 from vitacbullet.commands import output_dir, positive_int
 
 HELP = "small end-to-end run: demos -> train vitacmotor and act (cpu preset) -> evaluate -> table, video, plot"
@@ -24,6 +25,7 @@ def add_arguments(p):
     p.add_argument("--jobs", type=positive_int, default=2,
                    help="cells run side by side: both trainings, then each evaluation as its training ends (cores/jobs threads each)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted quickstart in --out")
+    add_device_argument(p)
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -31,7 +33,7 @@ def run(args) -> int:
     t = time.time()
     b = Benchmark(args.out, preset="cpu", episodes=args.episodes, tasks=["whiteboard_erasing"],
                   methods=["act", "vitacmotor"], tables=["table1"], resume=args.resume, steps=args.steps,
-                  workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress, jobs=args.jobs)
+                  workers=args.workers, demo_episodes=args.demos, progress=not args.no_progress, jobs=args.jobs, device=args.device)
     b.run()
     print()
     print((args.out / "benchmark.md").read_text())

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import json
 
-import torch
-
 from vitacbullet.algorithms import policy_names
 from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.evaluation.during_training import TrainEval
 from vitacbullet.schema import FUSIONS, TACTILE_REPRS
+from vitacbullet.training.distributed import launch, strip_nproc
+from vitacbullet.training.devices import add_device_argument, check_amp, resolve_device
 from vitacbullet.training.loop import train
 
 HELP = "train a policy (act, act_t, tactile_act, vitacmotor, dp, policy_consensus) on a demo dataset"
@@ -18,7 +18,7 @@ HELP = "train a policy (act, act_t, tactile_act, vitacmotor, dp, policy_consensu
 def add_arguments(p):
     p.add_argument("--policy", required=True, help=f"one of: {', '.join(policy_names())}")
     p.add_argument("--data", required=True, type=input_path("dataset", "folder"),
-                   help="dataset directory (from `vitacbullet demos`)")
+                   help="dataset directory (from `vitacbullet demos`, or its LeRobot export)")
     p.add_argument("--out", required=True, type=output_dir("a training"), help="run directory (checkpoints, logs)")
     p.add_argument("--preset", default="cpu", help="tiny | cpu | paper (default: cpu)")
     p.add_argument("--steps", type=positive_int, default=None, help="total optimizer steps (default: the preset's)")
@@ -31,7 +31,12 @@ def add_arguments(p):
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a preset entry, e.g. --set chunk_size=20 --set lr=3e-4 (repeatable)")
     p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
+    add_device_argument(p)
+    p.add_argument("--amp", default="none", help="mixed precision: none | bf16 (bf16 autocast of the loss; "
+                                                 "recorded in config.json)")
+    p.add_argument("--nproc", type=positive_int, default=None, metavar="N",
+                   help="data-parallel training over N processes on this machine (torchrun, DDP: gloo on the "
+                        "CPU, nccl on GPUs, one GPU per process); the global batch stays the preset's")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--eval-every", type=positive_int, default=None, metavar="K",
                    help="roll the policy out every K steps and at the end (with --eval-episodes): "
@@ -53,22 +58,10 @@ def parse_sets(items) -> dict:
     return out
 
 
-def check_device(name: str) -> None:
-    """Refuse a device torch cannot train on here, before the dataset is loaded."""
-    try:
-        dev = torch.device(name)
-    except RuntimeError:
-        dev = None
-    if dev is None or dev.type not in ("cpu", "cuda"):
-        raise VitacError(f"unknown --device {name!r}; choose cpu, cuda or cuda:N")
-    if dev.type == "cuda" and (dev.index or 0) >= torch.cuda.device_count():
-        raise VitacError(f"--device {name}: torch sees {torch.cuda.device_count()} CUDA GPU(s) here; "
-                         "use --device cpu or another GPU index")
-
-
 def run(args) -> int:
     check_choice("policy", args.policy, policy_names())
-    check_device(args.device)
+    device = resolve_device(args.device)
+    check_amp(args.amp)
     options = parse_sets(args.set)
     if args.fusion is not None:
         check_choice("fusion", args.fusion, FUSIONS)
@@ -81,10 +74,14 @@ def run(args) -> int:
                          "--eval-episodes 10) or neither")
     if args.budget_minutes is not None and args.steps is not None:
         raise VitacError("--budget-minutes and --steps both set the run's length; give one of them")
+    if args.nproc is not None and args.nproc > 1:
+        return launch(strip_nproc(args._argv), args.nproc)
     evaluator = TrainEval(args.eval_every, args.eval_episodes) if args.eval_every else None
     summary = train(args.policy, args.data, args.out, preset=args.preset, steps=args.steps, resume=args.resume,
-                    options=options, seed=args.seed, device=args.device, progress=not args.no_progress,
+                    options=options, seed=args.seed, device=device, amp=args.amp, progress=not args.no_progress,
                     evaluator=evaluator, budget_s=None if args.budget_minutes is None else 60 * args.budget_minutes)
+    if not summary:
+        return 0  # a torchrun rank > 0: rank 0 reports for the run
     tr, va = summary.get("train") or {}, summary.get("val") or {}
     print(f"trained {args.policy} for {summary['steps_done']}/{summary['total_steps']} steps in "
           f"{summary['seconds']:.0f} s: train loss {tr.get('loss', float('nan')):.4f}"

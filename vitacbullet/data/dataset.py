@@ -20,21 +20,12 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import RandomSampler, TensorDictReplayBuffer, TensorStorage
 
+from vitacbullet.data.lerobot import is_lerobot_dir, load_lerobot
 from vitacbullet.errors import VitacError
+from vitacbullet.schema import key_str, key_tuple  # noqa: F401 (imported from here by many modules)
 from vitacbullet.io import read_json
 
 REQUIRED_KEYS = ("action", "proprio", "episode", "step")
-
-
-def key_str(key) -> str:
-    return key if isinstance(key, str) else "/".join(key)
-
-
-def key_tuple(key):
-    if isinstance(key, (tuple, list)):
-        return tuple(key) if len(key) > 1 else key[0]
-    parts = tuple(key.split("/"))
-    return parts if len(parts) > 1 else parts[0]
 
 
 def load_dataset(path) -> tuple[TensorDict, dict]:
@@ -42,15 +33,18 @@ def load_dataset(path) -> tuple[TensorDict, dict]:
     path = Path(path)
     if not path.is_dir():
         raise VitacError(f"dataset directory {path} does not exist; record one with `vitacbullet demos --out {path}`")
-    meta = read_json(path / "meta.json", what="dataset metadata")
-    if not isinstance(meta, dict):
-        raise VitacError(f"dataset metadata {path / 'meta.json'} is not a JSON object; re-record the dataset")
     data_dir = path / "data"
-    if not (data_dir / "meta.json").exists():
-        raise VitacError(f"dataset memmap {data_dir} is missing (no {data_dir / 'meta.json'}); "
-                         "re-record the dataset with `vitacbullet demos`")
-    _check_memmap_files(data_dir)
-    td = load_memmap(data_dir, "dataset memmap", "re-record the dataset")
+    if is_lerobot_dir(path):  # a LeRobot v3.0 export (data/lerobot.py), read into memory
+        td, meta = load_lerobot(path)
+    else:
+        meta = read_json(path / "meta.json", what="dataset metadata")
+        if not isinstance(meta, dict):
+            raise VitacError(f"dataset metadata {path / 'meta.json'} is not a JSON object; re-record the dataset")
+        if not (data_dir / "meta.json").exists():
+            raise VitacError(f"dataset memmap {data_dir} is missing (no {data_dir / 'meta.json'}); "
+                             "re-record the dataset with `vitacbullet demos`")
+        _check_memmap_files(data_dir)
+        td = load_memmap(data_dir, "dataset memmap", "re-record the dataset")
     for k in REQUIRED_KEYS:
         if k not in td.keys():
             raise VitacError(f"dataset {data_dir} has no {k!r} entry; it does not follow the dataset contract "

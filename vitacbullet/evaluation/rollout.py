@@ -29,6 +29,7 @@ from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
 from vitacbullet.training.checkpoint import load_policy
+from vitacbullet.training.devices import resolve_device
 
 EVAL_BASE = 1_000_000  # keeps evaluation seeds apart from demonstration seeds
 # evaluation during training (vitacbullet/evaluation/during_training.py) picks checkpoints on these: apart
@@ -77,19 +78,22 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
              n_action_steps: int | None = None, position: int | None = None, observe=None,
-             ensemble_coeff: float | None = None) -> dict:
+             ensemble_coeff: float | None = None, device: str = "cpu") -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
     ``observe(k, row)``: called at every step with episode k's row: the observation and the ``action``
     the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
     --trace``, ``pencil_trace``).
+
+    ``device``: where the policy runs (the env stays on the CPU); outcomes on a GPU can differ from the
+    CPU's, because contact amplifies the last bits of a float, so compare runs on one device.
     """
     check_choice("lighting mode", lighting, LIGHTING_MODES)
     check_choice("variation", variation, VARIATIONS)
     if episodes < 1 or workers < 1:
         raise VitacError("--episodes and --workers must be at least 1")
     torch.set_num_threads(1)
-    policy = load_policy(checkpoint)
+    policy = load_policy(checkpoint, resolve_device(device))
     if executor is not None or n_action_steps is not None or ensemble_coeff is not None:  # else the checkpoint's
         policy.set_executor(executor, n_action_steps, ensemble_coeff)
     cfg = policy.config
@@ -109,7 +113,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
                 "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
                 "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
-                **_ensemble_setting(cfg)}
+                **_ensemble_setting(cfg), **({"device": str(policy.device)} if policy.device.type != "cpu" else {})}
     ep_dir = out / "episodes"
     if ep_dir.exists() and any(ep_dir.iterdir()) and not resume:
         raise VitacError(f"{out} already holds evaluation episodes; pass --resume or choose a new --out")

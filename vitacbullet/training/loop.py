@@ -39,6 +39,8 @@ from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision
 from vitacbullet.training import checkpoint as ckpt
+from vitacbullet.training.devices import autocast, check_amp
+from vitacbullet.training.distributed import Group
 
 
 # the steps a budgeted run times (inside the warm-up, clipped to it): after the first ones' allocations
@@ -81,7 +83,7 @@ def validate(policy, val_td, spec, batch_size: int, max_batches: int, device) ->
 def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None, resume: bool = False,
           options: dict | None = None, seed: int = 0, device: str = "cpu", progress: bool = True,
           stop_after: int | None = None, val_fraction: float = 0.1, position: int | None = None,
-          evaluator=None, budget_s: float | None = None) -> dict:
+          evaluator=None, budget_s: float | None = None, amp: str = "none") -> dict:
     """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
 
     ``budget_s`` (a new run without ``steps``): train for about this many seconds of optimizer steps. The
@@ -97,10 +99,14 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
 
     ``position``: the progress bar's line (the benchmark's parallel jobs each draw on their own).
 
+    ``amp``: ``"bf16"`` runs the loss under bf16 autocast (devices.py); kept in the config (``train.amp``).
+    Under torchrun (``WORLD_SIZE`` > 1) the run is data-parallel over the processes (distributed.py).
+
     ``stop_after``: stop (with a checkpoint) after this many total steps, as if the job were killed
     there; a later ``resume=True`` call finishes the run (used by the bit-exact resume test).
     """
     check_choice("preset", preset, PRESETS)
+    check_amp(amp)
     if budget_s is not None and (steps is not None or not budget_s > 0):
         raise VitacError("a training budget needs no --steps and a positive number of seconds")
     out = Path(out)
@@ -120,9 +126,11 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     if resume:
         step_dir = ckpt.resolve_checkpoint(out)
         saved = ckpt.read_config(step_dir)
-        for k, want in (("policy", policy), ("preset", preset), ("options", options)):
-            if saved.get(k) != want:
-                raise VitacError(f"--resume: {out} was trained with {k}={saved.get(k)!r}, not {want!r}; "
+        saved_amp = saved.get("train", {}).get("amp", "none")
+        for k, have, want in (("policy", saved.get("policy"), policy), ("preset", saved.get("preset"), preset),
+                              ("options", saved.get("options"), options), ("amp", saved_amp, amp)):
+            if have != want:
+                raise VitacError(f"--resume: {out} was trained with {k}={have!r}, not {want!r}; "
                                  "pass the same arguments, or train into a new --out")
         model = cls.from_config(saved)
         model.load_state_dict(ckpt.load_weights(step_dir), strict=True)
@@ -137,9 +145,19 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
                                 "task_revision": meta.get("task_revision", 1),
                                 "sensor_revision": meta.get("sensor_revision")}  # None: not recorded
         model.config["seed"] = seed
+        model.config["train"]["amp"] = amp
         model.fit_stats(train_td)
         state = None
+    group = Group(device)
+    device = group.device
     model.to(device)
+    if group.world > 1:
+        model.config["train"]["ddp"] = group.record()
+        torch.manual_seed(seed + 7919 * group.rank)  # the ranks' own dropout and CVAE noise (rank 0: seed's)
+    forward = group.wrap(model, _sum_losses)
+    main = group.main
+    evaluator = evaluator if main else None
+    progress = progress and main
     if evaluator is not None:
         evaluator.start(out, model.config, resume)  # before any step: a dataset without a task fails here
     hp = model.config["train"]
@@ -151,6 +169,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     model.config["train"]["steps"] = total
     spec = BatchSpec.from_config(model.config)
     gen = torch.Generator().manual_seed(seed + 1)
+    group.shard_size(int(hp["batch_size"]))
     sampler = ChunkSampler(train_td, spec, int(hp["batch_size"]), gen)
     opt = torch.optim.AdamW(model.param_groups(), lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(int(hp["warmup_steps"]), total))
@@ -158,7 +177,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     if state is not None:
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])
-        torch.set_rng_state(state["rng_torch"])
+        ranks = state.get("rng_torch_ranks")
+        torch.set_rng_state(ranks[group.rank] if ranks and len(ranks) == group.world else state["rng_torch"])
         gen.set_state(state["rng_sampler"])
         if "rng_cuda" in state and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(state["rng_cuda"])
@@ -174,14 +194,19 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         prior = float(state.get("seconds_elapsed", earlier.get("seconds_total", earlier.get("seconds", 0.0))))
 
     def save(step):
+        ranks = group.gather(torch.get_rng_state())  # every rank calls it: a collective
+        if not main:
+            return None
         ts = {"step": step, "total_steps": total, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
               "rng_torch": torch.get_rng_state(), "rng_sampler": gen.get_state(),
               "seconds_elapsed": prior + time.perf_counter() - t0}
+        if group.world > 1:
+            ts["rng_torch_ranks"] = ranks
         if torch.cuda.is_available():
             ts["rng_cuda"] = torch.cuda.get_rng_state_all()
         return ckpt.save_checkpoint(out, model, step, ts, keep_last=int(hp.get("keep_last", 2)))
 
-    logger = _make_logger(out)
+    logger = _make_logger(out) if main else None
     end = total if stop_after is None else min(total, int(stop_after))
     bar = tqdm(initial=start, total=end, desc=f"train {policy}", disable=not progress, dynamic_ncols=True,
                position=position)
@@ -190,11 +215,12 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     t_probe, step = t0, start - 1
     while step + 1 < end:
         step += 1
-        batch = sampler.sample().to(device)
-        out_td = model.loss(batch)
-        loss = _sum_losses(out_td)
-        if not torch.isfinite(loss):
-            raise VitacError(f"training loss became {float(loss)} at step {step}; lower the learning rate "
+        batch = group.shard(sampler.sample()).to(device)
+        with autocast(device, amp):
+            loss, out_td = forward(batch)
+        mean_loss = group.mean(loss)
+        if not torch.isfinite(mean_loss):
+            raise VitacError(f"training loss became {float(mean_loss)} at step {step}; lower the learning rate "
                              "(--set lr=...) or check the dataset for NaN values")
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -208,7 +234,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         if probe is not None and done == probe[0]:
             t_probe = time.perf_counter()
         if probe is not None and done == probe[1]:
-            per_step = (time.perf_counter() - t_probe) / (probe[1] - probe[0])
+            per_step = group.max((time.perf_counter() - t_probe) / (probe[1] - probe[0]))  # one total for all ranks
             total = max(probe[1], int(round(budget_s / per_step / 10.0)) * 10)
             end = total if stop_after is None else min(total, int(stop_after))
             sched.lr_lambdas[0] = cosine_with_warmup(int(hp["warmup_steps"]), total)
@@ -217,13 +243,13 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
             bar.total = end
             bar.refresh()
             probe = None
-        if done % int(hp["log_every"]) == 0 or done == end:
-            last = {k: float(v.detach()) for k, v in out_td.items()}
-            last.update(loss=float(loss.detach()), grad_norm=float(gnorm), lr=sched.get_last_lr()[0])
+        if main and (done % int(hp["log_every"]) == 0 or done == end):
+            last = {k: float(v.detach()) for k, v in out_td.items()}  # rank 0's shard; "loss": all ranks'
+            last.update(loss=float(mean_loss), grad_norm=float(gnorm), lr=sched.get_last_lr()[0])
             for k, v in last.items():
                 logger.log_scalar(f"train/{k}", v, step=done)
             bar.set_postfix(loss=f"{last['loss']:.4f}")
-        if val_td is not None and (done % int(hp["val_every"]) == 0 or done == total):
+        if main and val_td is not None and (done % int(hp["val_every"]) == 0 or done == total):
             val = validate(model, val_td, spec, int(hp["batch_size"]), int(hp["val_batches"]), device)
             for k, v in val.items():
                 logger.log_scalar(f"val/{k}", v, step=done)
@@ -235,6 +261,11 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     bar.close()
     if start >= end and not ckpt.has_checkpoint(out):
         save(end)
+    spread = group.weight_spread(model)
+    del forward  # DDP's reducer before its process group: the other order hangs in gloo's teardown
+    group.close()
+    if not main:
+        return {}
     if evaluator is not None and end == total and evaluator.due(total, total):
         evaluator(model, total)  # the last one, where a run killed after its last checkpoint missed it
     seconds = time.perf_counter() - t0
@@ -250,7 +281,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
                "seconds": seconds,
                # wall time over every invocation of this run (a killed and resumed run adds up)
                "seconds_total": seconds + prior,
-               "checkpoint": str(ckpt.resolve_checkpoint(out)), **evals}
+               "checkpoint": str(ckpt.resolve_checkpoint(out)), **evals,
+               **({"ddp": {**group.record(), "weight_spread": spread}} if group.world > 1 else {})}
     write_json_atomic(out / "train_summary.json", summary)
     return summary
 
