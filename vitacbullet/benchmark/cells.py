@@ -23,6 +23,7 @@ from pathlib import Path
 
 import torch
 
+from vitacbullet.backends import RayPool, check_backend
 from vitacbullet.benchmark.report import write_report
 from vitacbullet.benchmark.tables import METHODS, TABLES, plan
 from vitacbullet.data.demos import DemoRecorder, default_episodes
@@ -56,7 +57,8 @@ class Benchmark:
                  resume: bool = False, steps: int | None = None, workers: int = 1, seed: int = 0,
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
                  jobs: int = 1, expert_options: dict | None = None, budget_minutes: float | None = None,
-                 report_only: bool = False, select: tuple | None = None, device: str = "cpu"):
+                 report_only: bool = False, select: tuple | None = None, device: str = "cpu",
+                 backend: str = "local", address: str | None = None):
         check_choice("preset", preset, DEMO_SETTINGS)
         if steps is not None and budget_minutes is not None:
             raise VitacError("--steps and --budget-minutes both set the trainings' length; give one of them")
@@ -74,6 +76,8 @@ class Benchmark:
                          60.0 * budget_minutes if budget_minutes is not None else TRAIN_BUDGET_S[preset])
         self.report_only = bool(report_only)
         self.device = resolve_device(device)  # trainings and evaluations; outcomes can differ by device
+        # where the cells run (vitacbullet/backends.py); not a setting: a cell's result does not depend on it
+        self.backend, self.address = check_backend(backend), address
         # (K, M): every K training steps roll the policy out on M episodes of seeds disjoint from the
         # evaluation's (train --eval-every K --eval-episodes M) and evaluate the best of them, RUN/best
         self.select = None if select is None else (int(select[0]), int(select[1]))
@@ -154,7 +158,8 @@ class Benchmark:
 
         def run(p):
             meta = DemoRecorder(task, n, p, seed=self.seed, workers=self.workers, resume=True, flows=flows,
-                                env_kwargs=self.demo_env_kwargs(task), progress=self.progress).run()
+                                env_kwargs=self.demo_env_kwargs(task), progress=self.progress,
+                                backend=self.backend, address=self.address).run()
             return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
 
         self._cell(path, run, task, recipe=False)
@@ -214,7 +219,7 @@ class Benchmark:
         report_only = report_only or self.report_only
         if not report_only:  # one benchmark per --out at a time (a report-only run only reads the cells)
             with exclusive_dir(self.out, "a benchmark"):
-                if self.jobs > 1:
+                if self.jobs > 1 or self.backend == "ray":
                     self._run_parallel(cells)
                 else:
                     for cell in cells:
@@ -226,16 +231,28 @@ class Benchmark:
         write_report(self.out, report)
         return report
 
+    def _pool(self):
+        if self.backend == "ray":
+            return RayPool(self.address)
+        return cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"), initializer=_die_with_parent)
+
+    def _submit(self, pool, kind: str, key: tuple, line: int):
+        if self.backend != "ray":
+            return pool.submit(_job, self, kind, key, line)
+        # a training cell asks for its threads (and a GPU on cuda), an evaluation for one CPU
+        train = kind == "train"
+        return pool.submit(_job, self, kind, key, line, num_cpus=self.threads if train else 1,
+                           num_gpus=1 if train and self.device.startswith("cuda") else 0)
+
     def _run_parallel(self, cells: list) -> None:
-        """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process; an
-        evaluation starts once its training cell is finished. A job's error stops the run (the
-        running jobs finish their cells first)."""
+        """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process or Ray
+        task; an evaluation starts once its training cell is finished. A job's error stops the run
+        (the running jobs finish their cells first)."""
         for task, method, *_ in cells:  # all demos first, here, with every worker
             self.demos_for(task, method)
         pending = [c for c in cells if not (self.eval_dir(*c) / "cell.json").exists()]
         running = {}  # future -> (kind, key, progress-bar line)
-        with cf.ProcessPoolExecutor(self.jobs, mp_context=mp.get_context("spawn"),
-                                    initializer=_die_with_parent) as pool:
+        with self._pool() as pool:
             try:
                 while pending or running:
                     busy = {(kind, key) for kind, key, _ in running.values()}
@@ -249,7 +266,7 @@ class Benchmark:
                         if job[0] == "eval":
                             pending.remove(cell)
                         line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
-                        running[pool.submit(_job, self, *job, line)] = (*job, line)
+                        running[self._submit(pool, *job, line)] = (*job, line)
                         busy.add(job)
                     finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
                     for f in finished:

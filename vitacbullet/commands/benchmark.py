@@ -1,6 +1,7 @@
 """``vitacbullet benchmark``: demos -> train every method -> evaluate; writes the paper's tables."""
 from __future__ import annotations
 
+from vitacbullet.backends import add_backend_arguments
 from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.training.devices import add_device_argument
 from vitacbullet.commands import nonneg_int, output_dir, positive_float, positive_int
@@ -42,6 +43,7 @@ def add_arguments(p):
                    help="a setting of the experts that record the demos, for each chosen task whose expert has it "
                         "(as for `vitacbullet demos`; e.g. off_fit_share=0.5 on lightbulb_insertion)")
     add_device_argument(p)
+    add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -54,7 +56,8 @@ def run(args) -> int:
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
                   seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps,
-                  budget_minutes=args.budget_minutes, report_only=args.report_only, select=select, device=args.device)
+                  budget_minutes=args.budget_minutes, report_only=args.report_only, select=select, device=args.device,
+                  backend=args.backend, address=args.address)
     b.run()
     print((args.out / "benchmark.md").read_text())
     print(f"wrote {args.out / 'benchmark.json'}, {args.out / 'benchmark.md'} and bar charts in {args.out}")

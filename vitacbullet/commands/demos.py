@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+from vitacbullet.backends import add_backend_arguments, check_backend
 from vitacbullet.commands import check_names, nonneg_int, output_dir, positive_int
 from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_action_noise, check_expert_options
@@ -17,7 +18,8 @@ def add_arguments(p):
     p.add_argument("--episodes", type=positive_int, default=None, help="successful episodes to keep (default: the paper's count)")
     p.add_argument("--out", required=True, type=output_dir("a demo recording"), help="dataset directory")
     p.add_argument("--seed", type=nonneg_int, default=0)
-    p.add_argument("--workers", type=positive_int, default=1, help="collector worker processes")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="collector worker processes (with --backend ray: attempts run at once)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording in --out")
     p.add_argument("--flows", action="store_true", help="also store cumulative/transient flows (for the cumulative ablation)")
     p.add_argument("--camera-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))
@@ -30,6 +32,7 @@ def add_arguments(p):
     p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
                    help="a setting of the task's own expert, repeatable (lightbulb_insertion: off_fit_share=P, "
                         "the share of demos whose expert first misjudges the turn and recovers; default none)")
+    add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -64,9 +67,11 @@ def parse_expert_options(items) -> dict:
 
 def run(args) -> int:
     check_names(args)  # the lighting mode is otherwise first read by a worker, after --out is made
+    check_backend(args.backend)
     n = default_episodes(args.task) if args.episodes is None else args.episodes
     rec = DemoRecorder(args.task, n, args.out, seed=args.seed, workers=args.workers, resume=args.resume,
-                       flows=args.flows, env_kwargs=env_kwargs_from(args), progress=not args.no_progress)
+                       flows=args.flows, env_kwargs=env_kwargs_from(args), progress=not args.no_progress,
+                       backend=args.backend, address=args.address)
     meta = rec.run()
     summary = {k: meta[k] for k in ("task", "episodes", "frames", "expert_success_rate", "attempted")}
     print(json.dumps(summary))

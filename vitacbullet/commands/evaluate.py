@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 
 from vitacbullet.commands import check_names, finite_float, input_path, nonneg_int, output_dir, positive_int
+from vitacbullet.backends import add_backend_arguments
 from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.training.devices import add_device_argument
 
@@ -18,7 +19,8 @@ def add_arguments(p):
     p.add_argument("--lighting", default="none", help="none | uniform | nonuniform | temporal")
     p.add_argument("--variation", default="none", help="none | object")
     p.add_argument("--video", type=nonneg_int, default=0, metavar="K", help="write MP4s of the first K episodes")
-    p.add_argument("--workers", type=positive_int, default=1, help="env processes (torchrl ParallelEnv)")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="env processes (torchrl ParallelEnv; with --backend ray: episodes run at once)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="selects the fixed list of episode seeds")
     p.add_argument("--task", default=None, help="defaults to the checkpoint's task; another one is an error")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's)")
@@ -30,6 +32,7 @@ def add_arguments(p):
                    help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
                         "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
     add_device_argument(p)
+    add_backend_arguments(p)
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
     p.add_argument("--no-progress", action="store_true")
 
@@ -40,7 +43,7 @@ def run(args) -> int:
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
                  executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff,
-                 device=args.device)
+                 device=args.device, backend=args.backend, address=args.address)
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
     print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"

@@ -31,6 +31,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from tqdm import tqdm
 
 from vitacbullet import __version__
+from vitacbullet.backends import RayPool, check_backend, run_all
 from vitacbullet.data.dataset import load_memmap
 from vitacbullet.envs.expert import ExpertPolicy
 from vitacbullet.envs.torchrl_env import VitacTorchEnv, episode_seed
@@ -69,8 +70,9 @@ def frame_bytes(env_kwargs: dict, flows: bool) -> int:
 class DemoRecorder:
     def __init__(self, task: str, episodes: int, out, seed: int = 0, workers: int = 1, resume: bool = False,
                  flows: bool = False, env_kwargs: dict | None = None, max_attempt_factor: float = 3.0,
-                 progress: bool = True):
+                 progress: bool = True, backend: str = "local", address: str | None = None):
         task_class(task)  # an unknown name is a clear error naming the choices
+        self.backend, self.address = check_backend(backend), address  # not in settings: the data is the same
         if episodes < 1:
             raise VitacError(f"--episodes must be at least 1 (got {episodes})")
         if workers < 1:
@@ -161,6 +163,8 @@ class DemoRecorder:
         successes = sum(1 for r in done.values() if r["success"])
         bar = tqdm(total=self.n, initial=min(successes, self.n), desc=f"demos {self.task}", unit="ep",
                    disable=not self.progress)
+        if self.backend == "ray":
+            return self._collect_ray(done, successes, bar)
         collector = self._collectors(done)
         buffers: dict[int, list] = {}
         try:
@@ -183,6 +187,28 @@ class DemoRecorder:
             collector.shutdown()
             bar.close()
 
+    def _collect_ray(self, done: dict, successes: int, bar) -> None:
+        """The attempts as Ray tasks (vitacbullet/backends.py), ``workers`` at a time, in attempt order."""
+        state = {"successes": successes}
+
+        def on_result(job, r):
+            done[r["attempt"]] = r
+            state["successes"] += r["success"]
+            bar.n = min(state["successes"], self.n)
+            bar.set_postfix(attempted=len(done), success_rate=f"{state['successes'] / len(done):.2f}")
+            bar.refresh()
+            return self._enough(done) is not None
+
+        jobs = [(self.task, self.seed, self.env_kwargs, self.flows, str(self.out), k)
+                for k in range(self.max_attempts) if k not in done]
+        try:
+            run_all(RayPool(self.address), record_attempt, jobs, on_result, limit=self.workers)
+        finally:
+            bar.close()
+        if self._enough(done) is None:
+            raise VitacError(f"the {self.task} expert succeeded in only {state['successes']} of {len(done)} "
+                             f"attempts; stopping (finished attempts are kept; --resume continues)")
+
     @staticmethod
     def _episodes_from(frames: TensorDict, buf: list):
         """Cut a worker's contiguous frames into finished episodes; unfinished tails wait in ``buf``."""
@@ -197,38 +223,7 @@ class DemoRecorder:
             buf.append(frames[start:])
 
     def _write_attempt(self, ep: TensorDict) -> dict:
-        attempt = int(ep["privileged", "attempt"][0])
-        last = ep[-1]["next"]
-        success = bool(last["success"])
-        failures = failure_names(self.task)
-        rec = {"attempt": attempt, "seed": _episode_seed(self.seed, attempt), "success": success,
-               "steps": int(ep.shape[0]), "failure": failures[int(last["failure"])]}
-        if success:
-            out = TensorDict({}, batch_size=[ep.shape[0]])
-            for k in ("pixels", "tactile"):
-                out[k] = ep[k].clone()
-            out["proprio"] = ep["proprio"].clone()
-            out["action"] = ep["action"].clone()
-            out["step"] = torch.arange(ep.shape[0], dtype=torch.int64)
-            for pad in ep["tactile"].keys():
-                res = tmc_episode(ep["tactile", pad].numpy(), flows=self.flows)
-                out["tmc", pad] = torch.from_numpy(res.tmc)
-                if self.flows:
-                    out["flow", pad, "cumulative"] = torch.from_numpy(res.cumulative)
-                    out["flow", pad, "transient"] = torch.from_numpy(res.transient)
-            # stage flags reached after each action, and small ground truth for analysis
-            out["stage"] = ep["next", "stage"].clone()
-            priv = ep["next", "privileged"]
-            out["privileged"] = priv.select(*[k for k in priv.keys() if k != "expert_action"
-                                              and priv[k][0].numel() <= KEEP_PRIVILEGED_MAX]).clone()
-            final = self.out / "episodes" / f"{attempt:06d}"
-            tmp = self.out / "episodes" / f".tmp-{attempt:06d}-{os.getpid()}"
-            shutil.rmtree(tmp, ignore_errors=True)
-            out.memmap_(tmp)
-            shutil.rmtree(final, ignore_errors=True)
-            os.replace(tmp, final)
-        write_json_atomic(self.out / "attempts" / f"{attempt:06d}.json", rec)
-        return rec
+        return write_attempt(self.out, self.task, self.seed, self.flows, ep)
 
     def _consolidate(self, kept: list, done: dict) -> dict:
         # Streamed episode by episode into a preallocated memmap: with flows the whiteboard's 50 demos
@@ -290,6 +285,60 @@ class DemoRecorder:
                          "opencv": cv2.__version__, "numpy": np.__version__, "python": platform.python_version()},
             "recorded": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
+
+
+def write_attempt(out, task: str, seed: int, flows: bool, ep: TensorDict) -> dict:
+    """Write one finished attempt ``ep`` into recording folder ``out``: its record, and for a success its
+    episode (tmp dir + rename)."""
+    out = Path(out)
+    attempt = int(ep["privileged", "attempt"][0])
+    last = ep[-1]["next"]
+    success = bool(last["success"])
+    failures = failure_names(task)
+    rec = {"attempt": attempt, "seed": _episode_seed(seed, attempt), "success": success,
+           "steps": int(ep.shape[0]), "failure": failures[int(last["failure"])]}
+    if success:
+        frames = TensorDict({}, batch_size=[ep.shape[0]])
+        for k in ("pixels", "tactile"):
+            frames[k] = ep[k].clone()
+        frames["proprio"] = ep["proprio"].clone()
+        frames["action"] = ep["action"].clone()
+        frames["step"] = torch.arange(ep.shape[0], dtype=torch.int64)
+        for pad in ep["tactile"].keys():
+            res = tmc_episode(ep["tactile", pad].numpy(), flows=flows)
+            frames["tmc", pad] = torch.from_numpy(res.tmc)
+            if flows:
+                frames["flow", pad, "cumulative"] = torch.from_numpy(res.cumulative)
+                frames["flow", pad, "transient"] = torch.from_numpy(res.transient)
+        # stage flags reached after each action, and small ground truth for analysis
+        frames["stage"] = ep["next", "stage"].clone()
+        priv = ep["next", "privileged"]
+        frames["privileged"] = priv.select(*[k for k in priv.keys() if k != "expert_action"
+                                             and priv[k][0].numel() <= KEEP_PRIVILEGED_MAX]).clone()
+        final = out / "episodes" / f"{attempt:06d}"
+        tmp = out / "episodes" / f".tmp-{attempt:06d}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        frames.memmap_(tmp)
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+    write_json_atomic(out / "attempts" / f"{attempt:06d}.json", rec)
+    return rec
+
+
+def record_attempt(task: str, seed: int, env_kwargs: dict, flows: bool, out: str, attempt: int) -> dict:
+    """Record attempt ``attempt`` alone, in a fresh env (a Ray task of ``demos --backend ray``): the same
+    episode as the local collectors record for it, seeded by ``episode_seed(seed, attempt)``."""
+    env = functools.partial(make_demo_env, task, {"seed": seed, "first": attempt, "stride": 1, "skip": []}, env_kwargs)
+    collector = Collector(env, ExpertPolicy(), frames_per_batch=64, total_frames=-1,
+                          auto_register_policy_transforms=False)
+    buf: list = []
+    try:
+        for batch in collector:
+            for ep in DemoRecorder._episodes_from(batch, buf):
+                return write_attempt(out, task, seed, flows, ep)
+    finally:
+        collector.shutdown()
+    raise VitacError(f"attempt {attempt} of {task} ended without an episode")  # pragma: no cover
 
 
 def _episode_seed(seed, attempt):

@@ -28,6 +28,7 @@ from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
+from vitacbullet.backends import RayPool, check_backend, run_all
 from vitacbullet.training.checkpoint import load_policy
 from vitacbullet.training.devices import resolve_device
 
@@ -78,12 +79,16 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
              n_action_steps: int | None = None, position: int | None = None, observe=None,
-             ensemble_coeff: float | None = None, device: str = "cpu") -> dict:
+             ensemble_coeff: float | None = None, device: str = "cpu", backend: str = "local",
+             address: str | None = None) -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
     ``observe(k, row)``: called at every step with episode k's row: the observation and the ``action``
     the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
     --trace``, ``pencil_trace``).
+
+    ``backend="ray"``: each episode is a Ray task (vitacbullet/backends.py, ``workers`` at a time, on the
+    Ray instance at ``address`` or a local one), with the same outcome as here, episode for episode.
 
     ``device``: where the policy runs (the env stays on the CPU); outcomes on a GPU can differ from the
     CPU's, because contact amplifies the last bits of a float, so compare runs on one device.
@@ -92,10 +97,10 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     check_choice("variation", variation, VARIATIONS)
     if episodes < 1 or workers < 1:
         raise VitacError("--episodes and --workers must be at least 1")
+    check_backend(backend)
     torch.set_num_threads(1)
-    policy = load_policy(checkpoint, resolve_device(device))
-    if executor is not None or n_action_steps is not None or ensemble_coeff is not None:  # else the checkpoint's
-        policy.set_executor(executor, n_action_steps, ensemble_coeff)
+    execution = (executor, n_action_steps, ensemble_coeff)
+    policy = _load(checkpoint, resolve_device(device), execution)
     cfg = policy.config
     ckpt_task = cfg.get("task")
     if task is not None and ckpt_task is not None and task != ckpt_task:
@@ -128,9 +133,24 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     for f in ep_dir.glob("*.json"):
         r = read_json(f, "episode result")
         done[int(r["episode"])] = r
-    results = evaluate_policy(policy, task, episodes, EVAL_BASE + int(seed), out, done=done, lighting=lighting,
-                              variation=variation, video=video, workers=workers, max_steps=max_steps,
-                              progress=progress, position=position, observe=observe)
+    if backend == "ray":
+        jobs = [(str(checkpoint), str(policy.device), execution, task, EVAL_BASE + int(seed), str(out), k, lighting,
+                 variation, video, max_steps) for k in range(episodes) if k not in done]
+        bar = tqdm(total=len(jobs), desc=f"eval {cfg['policy']} (ray)", unit="ep", disable=not progress)
+
+        def finished(job, rec):
+            done[rec["episode"]] = rec
+            bar.update(1)
+
+        try:
+            run_all(RayPool(address), eval_episode, jobs, finished, limit=workers)
+        finally:
+            bar.close()
+        results = [done[k] for k in sorted(done) if k < episodes]
+    else:
+        results = evaluate_policy(policy, task, episodes, EVAL_BASE + int(seed), out, done=done, lighting=lighting,
+                                  variation=variation, video=video, workers=workers, max_steps=max_steps,
+                                  progress=progress, position=position, observe=observe)
     summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"), **_ensemble_setting(cfg),
                "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
@@ -143,22 +163,42 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     return summary
 
 
+def _load(checkpoint, device: str, execution: tuple):
+    """The checkpoint's policy on ``device``, with ``execution`` = (executor, n_action_steps,
+    ensemble_coeff) where any is given (else the checkpoint's own)."""
+    policy = load_policy(checkpoint, device)
+    if any(x is not None for x in execution):
+        policy.set_executor(*execution)
+    return policy
+
+
+def eval_episode(checkpoint: str, device: str, execution: tuple, task: str, base: int, out: str, k: int,
+                 lighting: str, variation: str, video: int, max_steps: int | None) -> dict:
+    """Episode ``k`` alone, written into ``out`` as ``evaluate`` writes it (a Ray task of ``eval --backend
+    ray``); its record."""
+    torch.set_num_threads(1)
+    policy = _load(checkpoint, device, execution)
+    return evaluate_policy(policy, task, k + 1, base, Path(out), lighting=lighting, variation=variation,
+                           video=video, max_steps=max_steps, progress=False, todo=[k])[0]
+
+
 def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done: dict | None = None,
                     lighting: str = "none", variation: str = "none", video: int = 0, workers: int = 1,
                     max_steps: int | None = None, progress: bool = True, position: int | None = None,
-                    observe=None) -> list:
+                    observe=None, todo: list | None = None) -> list:
     """Roll an in-memory ``policy`` out on episodes 0..episodes-1 of ``task``, episode k from
     ``episode_seed(base, k)``, in the env layout of its data (``env_kwargs_for``); returns their records.
 
     ``done``: records already finished (episode -> record, filled in place; those are not run again).
     ``out``: each record is written to ``out/episodes/0007.json`` as it ends, and the first ``video``
     episodes to ``out/videos``; None keeps the records in memory only (evaluation during training).
+    ``todo``: run only these episodes (default: every one not in ``done``).
     """
     tcls = task_class(task)
     done = {} if done is None else done
     video = video if out is not None else 0
     cfg = policy.config
-    todo = [k for k in range(episodes) if k not in done]
+    todo = [k for k in range(episodes) if k not in done] if todo is None else sorted(todo)
     env_kwargs = env_kwargs_for(cfg)
     env_kwargs.update(lighting=lighting, variation=variation)
     if max_steps:
@@ -168,7 +208,7 @@ def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done:
     videos = {}
     if todo:
         w = min(workers, len(todo))
-        skip = sorted(done)
+        skip = [k for k in range(episodes) if k not in todo]
         fns = [functools.partial(make_eval_env, task, {"seed": base, "first": i, "stride": w, "skip": skip},
                                  env_kwargs, flows) for i in range(w)]
         env = _batched_env(fns)
