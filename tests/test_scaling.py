@@ -164,3 +164,15 @@ def test_a_lerobot_dataset_we_did_not_export_is_refused_in_one_line(tiny_demos, 
     with pytest.raises(VitacError, match="not exported by vitacbullet"):
         load_dataset(tmp_path / "lr")
     assert main(["export", str(tiny_demos[0]), "--out", str(tmp_path / "lr")]) != 0  # not empty: refused
+
+
+def test_a_plain_install_pulls_no_ray_and_no_lerobot_dependency():
+    import configparser
+    from pathlib import Path
+    cfg = configparser.ConfigParser()
+    cfg.read(Path(__file__).resolve().parents[1] / "setup.cfg")
+    plain = cfg["options"]["install_requires"].lower()
+    extras = cfg["options.extras_require"]
+    for name in ("ray", "pyarrow", "lerobot", "pandas", "datasets"):
+        assert name not in plain, name
+    assert "ray" in extras["ray"] and "pyarrow" in extras["lerobot"]
