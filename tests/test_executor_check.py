@@ -121,7 +121,8 @@ def test_a_newest_weighted_ensemble_keeps_up_with_the_expert_where_acts_lags():
 
 
 @pytest.mark.parametrize("spec", ["ensemble", "stack:25:1", "ensemble:0:0.1", "ensemble:25:inf", "queue:4:5",
-                                  "queue:4:2.5", "ensemble:x:1", "queue:4:1:1"])
+                                  "queue:4:2.5", "ensemble:x:1", "queue:4:1:1",
+                                  "ensemble:10:0.01:-1", "ensemble:10:0.01:nan", "ensemble:10:0.01:1:2"])
 def test_bad_specs_are_refused(spec):
     with pytest.raises(VitacError, match="bad executor spec .*KIND:CHUNK"):
         parse_executor(spec)
@@ -159,3 +160,27 @@ def test_bad_input_is_one_line(argv, says, capsys):
     assert main(argv) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("vitacbullet executor-check: error: ") and says in lines[0], lines
+
+
+def test_a_bilateral_ensemble_averages_agreeing_chunks_and_drops_stale_ones():
+    """``ensemble:K:C:S``: stored predictions within about S of the newest chunk's are averaged as ACT's
+    ensemble averages them; one that differs by many S (a held, stale chunk at a step change) drops out."""
+    import torch
+
+    from vitacbullet.algorithms.common.executor import TemporalEnsemble
+    spec = parse_executor("ensemble:4:0.01:0.01")
+    assert (spec.name, spec.scale) == ("ensemble:4:0.01:0.01", 0.01)
+    plain, bil = TemporalEnsemble(4, 0.01), spec.make()
+    noisy = [0.200, 0.204, 0.197, 0.201]  # a policy's noise around 0.2, well within S
+    for x in noisy:
+        a, b = (e(1, lambda rows, x=x: torch.full((1, 4, 1), x)) for e in (plain, bil))
+    assert abs(float(b) - float(a)) < 2e-4 and abs(float(b) - 0.2005) < 1e-3  # about the plain mean
+    jumped = float(bil(1, lambda rows: torch.full((1, 4, 1), 0.5)))  # the newest chunk jumps by 30 S
+    assert abs(jumped - 0.5) < 1e-6
+    assert abs(float(plain(1, lambda rows: torch.full((1, 4, 1), 0.5))) - 0.5) > 0.2  # ACT's lags
+    # each dimension on its own: a jump in one does not drop the other's agreeing history
+    e = TemporalEnsemble(3, 0.01, scale=0.01)
+    for x in (0.0, 0.004, 0.5):
+        out = e(1, lambda rows, x=x: torch.tensor([[[x, 0.3 + x / 100]] * 3]))
+    assert abs(float(out[0, 0]) - 0.5) < 1e-6  # dim 0 jumped by 50 S: the newest alone
+    assert 0.301 < float(out[0, 1]) < 0.303  # dim 1 moved by S/2: still averaged (newest alone: 0.305)

@@ -99,6 +99,7 @@ class ACTConfig(PolicyConfig):
     executor: str = "ensemble"  # "ensemble" (temporal ensembling, query every step) | "queue"
     n_action_steps: int = 0  # queue executor: actions run per chunk (0 = the whole chunk)
     ensemble_coeff: float = ENSEMBLE_COEFF
+    ensemble_scale: float = 0.0  # the ensemble's bilateral scale σ (executor.py; 0: off, ACT's plain weights)
     cameras: list = field(default_factory=list)
     pads: list = field(default_factory=list)
     proprio_dim: int = 14

@@ -159,6 +159,7 @@ class ACTPolicy(ChunkPolicy, Policy):
         self.config = self.config_layout(
             cfg, train, obs_shapes, task, obs_keys, cfg.chunk_size, executor=cfg.executor,
             n_action_steps=cfg.n_action_steps, ensemble_coeff=cfg.ensemble_coeff,
+            ensemble_scale=cfg.ensemble_scale,
             ref_keys=[key_str(k) for k in self.ref_keys], modalities=self.modalities,
             token_groups=[g["name"] for g in self.groups])
 

@@ -3,6 +3,10 @@
 - ``ChunkQueue(n)``: run the first n actions of a chunk open-loop, query again when a row's queue is empty.
 - ``TemporalEnsemble(K, coeff)``: query every step; the action for step t averages every stored chunk's
   prediction for t with weights exp(−coeff·i), i = 0 the OLDEST prediction (ACT, Zhao et al. 2023).
+  With ``scale`` σ > 0 each action dimension's weights are also multiplied by exp(−½ (d/σ)²), d the
+  prediction's distance from the NEWEST chunk's (a bilateral filter in time): stored chunks that agree
+  with the newest are averaged (a policy's noise), those that disagree by more than about σ drop out
+  (a stale prediction, or a reaction the newest chunk has and the older ones had not).
 
 Both keep per-row state; ``reset(env_ids)`` clears rows (None = all; ids or a boolean row mask). ``ChunkPolicy`` is the mixin
 giving any chunk-predicting policy ``act(td)`` and ``reset()`` on top of
@@ -59,8 +63,10 @@ class ChunkQueue:
 
 
 class TemporalEnsemble:
-    def __init__(self, chunk_size: int, coeff: float = ENSEMBLE_COEFF):
-        self.k, self.coeff = int(chunk_size), float(coeff)
+    def __init__(self, chunk_size: int, coeff: float = ENSEMBLE_COEFF, scale: float = 0.0):
+        if not (math.isfinite(scale) and scale >= 0):
+            raise VitacError(f"the ensemble's scale must be a number >= 0 (0: off), got {scale}")
+        self.k, self.coeff, self.scale = int(chunk_size), float(coeff), float(scale)
         self.buf = None  # (B, K, K, A): buf[b, j] = chunk predicted j steps ago
         self.count = None  # (B,) valid chunks in buf
 
@@ -86,12 +92,16 @@ class TemporalEnsemble:
         preds = self.buf[:, j, j]  # (B, K, A): chunk j's action for the current step
         age_rank = self.count[:, None] - 1 - j[None]  # 0 = oldest valid chunk
         w = torch.exp(-self.coeff * age_rank.clamp(min=0).to(chunk.dtype)) * (age_rank >= 0)
-        return (preds * w[..., None]).sum(1) / w.sum(1, keepdim=True)
+        w = w[..., None].expand_as(preds)
+        if self.scale > 0:  # per dimension; the newest chunk's own weight stays exp(-coeff·age)
+            w = w * torch.exp(-0.5 * ((preds - preds[:, :1]) / self.scale) ** 2)
+        return (preds * w).sum(1) / w.sum(1)
 
 
-def make_executor(kind: str, chunk_size: int, n_action_steps: int = 0, coeff: float = ENSEMBLE_COEFF):
+def make_executor(kind: str, chunk_size: int, n_action_steps: int = 0, coeff: float = ENSEMBLE_COEFF,
+                  scale: float = 0.0):
     if kind == "ensemble":
-        return TemporalEnsemble(chunk_size, coeff)
+        return TemporalEnsemble(chunk_size, coeff, scale)
     if kind == "queue":
         return ChunkQueue(n_action_steps or chunk_size)
     raise VitacError(f"unknown executor {kind!r}; choose 'ensemble' or 'queue'")
@@ -142,10 +152,11 @@ class ChunkPolicy:
     first_frames = None
 
     def set_executor(self, kind: str | None = None, n_action_steps: int | None = None,
-                     ensemble_coeff: float | None = None):
+                     ensemble_coeff: float | None = None, ensemble_scale: float | None = None):
         """Choose how chunks are executed (eval may override the config's default). ``ensemble_coeff``:
         the temporal ensemble's weight exp(−coeff·i) over its chunks, i = 0 the oldest; ACT's 0.01 is
-        nearly a plain mean of up to K chunks, a negative value favours the newest (faster reaction)."""
+        nearly a plain mean of up to K chunks, a negative value favours the newest (faster reaction).
+        ``ensemble_scale`` σ (env units, 0 = off): the bilateral weights of ``TemporalEnsemble``."""
         c = self.config
         c["executor"] = kind or c.get("executor", "queue")
         if n_action_steps is not None:
@@ -157,8 +168,15 @@ class ChunkPolicy:
                 raise VitacError(f"ensemble_coeff weights the temporal ensemble; this policy's executor is "
                                  f"{c['executor']!r}: add --executor ensemble or drop --ensemble-coeff")
             c["ensemble_coeff"] = float(ensemble_coeff)
+        if ensemble_scale is not None:
+            if not (math.isfinite(ensemble_scale) and ensemble_scale >= 0):
+                raise VitacError(f"ensemble_scale must be a number >= 0 (0: off), got {ensemble_scale}")
+            if c["executor"] != "ensemble":
+                raise VitacError(f"ensemble_scale weights the temporal ensemble; this policy's executor is "
+                                 f"{c['executor']!r}: add --executor ensemble or drop --ensemble-scale")
+            c["ensemble_scale"] = float(ensemble_scale)
         self.executor = make_executor(c["executor"], c["chunk_size"], c.get("n_action_steps", 0),
-                                      c.get("ensemble_coeff", ENSEMBLE_COEFF))
+                                      c.get("ensemble_coeff", ENSEMBLE_COEFF), c.get("ensemble_scale", 0.0))
 
     def reset(self, env_ids=None, seeds=None):
         """``seeds`` (per reset row) is for policies that sample; the ACT family's inference is deterministic."""

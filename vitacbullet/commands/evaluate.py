@@ -31,6 +31,10 @@ def add_arguments(p):
     p.add_argument("--ensemble-coeff", type=finite_float, default=None, metavar="C",
                    help="temporal ensemble weights exp(-C*i), i = 0 the oldest chunk (default: the checkpoint's, "
                         "ACT's 0.01, nearly a plain mean); a negative C favours the newest chunks")
+    p.add_argument("--ensemble-scale", type=finite_float, default=None, metavar="S",
+                   help="the temporal ensemble's bilateral scale (env units, rad for joints): a stored chunk's "
+                        "prediction that differs from the newest chunk's by more than about S drops out of the "
+                        "average (default: the checkpoint's, 0 = off)")
     add_device_argument(p)
     add_backend_arguments(p)
     p.add_argument("--resume", action="store_true", help="keep finished episodes in --out and run the rest")
@@ -43,6 +47,7 @@ def run(args) -> int:
                  video=args.video, workers=args.workers, seed=args.seed, resume=args.resume,
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
                  executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff,
+                 ensemble_scale=args.ensemble_scale,
                  device=args.device, backend=args.backend, address=args.address)
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))

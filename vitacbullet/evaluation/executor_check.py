@@ -41,48 +41,52 @@ EXECUTOR_KINDS = ("ensemble", "queue")
 # because evaluation must not import the benchmark, which imports it
 CPU_ENV = {"camera_hw": (64, 64)}
 KEEP = 0.95  # the share of the expert's direct success a default executor must keep (DESIGN.md)
-SPEC_FORM = ("write KIND:CHUNK[:X], KIND ensemble or queue, e.g. ensemble:25:0.01 (X: the ensemble's "
-             "coefficient) or queue:16:8 (X: actions run per chunk)")
+SPEC_FORM = ("write KIND:CHUNK[:X[:S]], KIND ensemble or queue, e.g. ensemble:25:0.01 (X: the ensemble's "
+             "coefficient; S: its bilateral scale, ensemble:10:0.01:0.01) or queue:16:8 (X: actions run per chunk)")
 
 
 @dataclasses.dataclass(frozen=True)
 class ExecutorSpec:
-    """One executor: ``param`` is the ensemble's coefficient or the queue's actions per chunk;
-    ``families`` are the policy families whose default it is."""
+    """One executor: ``param`` is the ensemble's coefficient or the queue's actions per chunk, ``scale``
+    the ensemble's bilateral scale (0: off); ``families`` are the policy families whose default it is."""
 
     kind: str
     chunk_size: int
     param: float
     families: tuple = ()
+    scale: float = 0.0
 
     @property
     def name(self) -> str:
-        return f"{self.kind}:{self.chunk_size}:{self.param:g}"
+        return f"{self.kind}:{self.chunk_size}:{self.param:g}" + (f":{self.scale:g}" if self.scale else "")
 
     def make(self):
         if self.kind == "queue":
             return make_executor("queue", self.chunk_size, int(self.param))
-        return make_executor("ensemble", self.chunk_size, coeff=self.param)
+        return make_executor("ensemble", self.chunk_size, coeff=self.param, scale=self.scale)
 
 
 def parse_executor(text: str) -> ExecutorSpec:
     """``KIND:CHUNK[:X]`` (``SPEC_FORM``) as an ExecutorSpec; anything else is a one-line VitacError."""
     parts = str(text).split(":")
-    if len(parts) not in (2, 3) or parts[0] not in EXECUTOR_KINDS:
+    if len(parts) not in (2, 3, 4) or parts[0] not in EXECUTOR_KINDS or (len(parts) == 4 and parts[0] == "queue"):
         raise VitacError(f"bad executor spec {text!r}; {SPEC_FORM}")
     try:
         k = int(parts[1])
-        x = float(parts[2]) if len(parts) == 3 else (k if parts[0] == "queue" else ENSEMBLE_COEFF)
+        x = float(parts[2]) if len(parts) >= 3 else (k if parts[0] == "queue" else ENSEMBLE_COEFF)
+        scale = float(parts[3]) if len(parts) == 4 else 0.0
     except ValueError:
         raise VitacError(f"bad executor spec {text!r}: CHUNK and X must be numbers; {SPEC_FORM}") from None
     if k < 1:
         raise VitacError(f"bad executor spec {text!r}: the chunk size must be at least 1; {SPEC_FORM}")
     if not math.isfinite(x):
         raise VitacError(f"bad executor spec {text!r}: X must be a finite number; {SPEC_FORM}")
+    if not (math.isfinite(scale) and scale >= 0):
+        raise VitacError(f"bad executor spec {text!r}: S must be a number >= 0; {SPEC_FORM}")
     if parts[0] == "queue" and (x != int(x) or not 1 <= x <= k):
         raise VitacError(f"bad executor spec {text!r}: a queue runs a whole number of actions per chunk, "
                          f"1..{k}; {SPEC_FORM}")
-    return ExecutorSpec(parts[0], k, int(x) if parts[0] == "queue" else x)
+    return ExecutorSpec(parts[0], k, int(x) if parts[0] == "queue" else x, scale=scale)
 
 
 def family_executor(family: str) -> ExecutorSpec:
@@ -95,7 +99,8 @@ def family_executor(family: str) -> ExecutorSpec:
     kind = getattr(cfg, "executor", "queue")
     if kind == "queue":
         return ExecutorSpec("queue", chunk, int(getattr(cfg, "n_action_steps", 0) or chunk), (family,))
-    return ExecutorSpec(kind, chunk, float(getattr(cfg, "ensemble_coeff", ENSEMBLE_COEFF)), (family,))
+    return ExecutorSpec(kind, chunk, float(getattr(cfg, "ensemble_coeff", ENSEMBLE_COEFF)), (family,),
+                        float(getattr(cfg, "ensemble_scale", 0.0)))
 
 
 def resolve_executors(families=(), specs=()) -> list:
@@ -104,7 +109,7 @@ def resolve_executors(families=(), specs=()) -> list:
     out: dict = {}
     for e in [family_executor(f) for f in families] + [parse_executor(s) if isinstance(s, str) else s
                                                       for s in specs]:
-        key = (e.kind, e.chunk_size, e.param)
+        key = (e.kind, e.chunk_size, e.param, e.scale)
         prev = out.get(key)
         fams = (prev.families if prev else ()) + tuple(f for f in e.families if not prev or f not in prev.families)
         out[key] = dataclasses.replace(e, families=fams)

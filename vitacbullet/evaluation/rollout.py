@@ -79,7 +79,8 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              workers: int = 1, seed: int = 0, resume: bool = False, progress: bool = True,
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
              n_action_steps: int | None = None, position: int | None = None, observe=None,
-             ensemble_coeff: float | None = None, device: str = "cpu", backend: str = "local",
+             ensemble_coeff: float | None = None, ensemble_scale: float | None = None, device: str = "cpu",
+             backend: str = "local",
              address: str | None = None) -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
@@ -99,7 +100,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
         raise VitacError("--episodes and --workers must be at least 1")
     check_backend(backend)
     torch.set_num_threads(1)
-    execution = (executor, n_action_steps, ensemble_coeff)
+    execution = (executor, n_action_steps, ensemble_coeff, ensemble_scale)
     policy = _load(checkpoint, resolve_device(device), execution)
     cfg = policy.config
     ckpt_task = cfg.get("task")
@@ -165,7 +166,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 
 def _load(checkpoint, device: str, execution: tuple):
     """The checkpoint's policy on ``device``, with ``execution`` = (executor, n_action_steps,
-    ensemble_coeff) where any is given (else the checkpoint's own)."""
+    ensemble_coeff, ensemble_scale) where any is given (else the checkpoint's own)."""
     policy = load_policy(checkpoint, device)
     if any(x is not None for x in execution):
         policy.set_executor(*execution)
@@ -224,8 +225,11 @@ def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done:
 def _ensemble_setting(cfg) -> dict:
     """The temporal ensemble's coefficient where it is not ACT's default (so settings written before the
     option existed still match on --resume)."""
-    coeff = cfg.get("ensemble_coeff", ENSEMBLE_COEFF)
-    return {"ensemble_coeff": coeff} if cfg.get("executor") == "ensemble" and coeff != ENSEMBLE_COEFF else {}
+    if cfg.get("executor") != "ensemble":
+        return {}
+    coeff, scale = cfg.get("ensemble_coeff", ENSEMBLE_COEFF), cfg.get("ensemble_scale", 0.0)
+    return {**({"ensemble_coeff": coeff} if coeff != ENSEMBLE_COEFF else {}),
+            **({"ensemble_scale": scale} if scale else {})}
 
 
 def _batched_env(fns):
