@@ -124,11 +124,12 @@ def export_lerobot(td: TensorDict, meta: dict, out, source=None, progress: bool 
     fps = float(meta.get("control_hz") or 20.0)
     task = str(meta.get("task"))
     keys = _frame_keys(td)
-    features, key_of, stats = {}, {}, {}
+    features, key_of, stats, shapes = {}, {}, {}, {}
     for k in keys:
         v = td.get(k)
         name = feature_name(k)
         key_of[name] = key_str(k)
+        shapes[name] = list(v.shape[1:])  # exact (LeRobot writes a scalar as shape [1])
         if _is_image(k, v):
             features[name] = {"dtype": "image", "shape": list(v.shape[1:]), "names": ["height", "width", "channel"]}
         else:
@@ -196,13 +197,26 @@ def export_lerobot(td: TensorDict, meta: dict, out, source=None, progress: bool 
             "splits": {"train": f"0:{len(starts)}"}, "data_path": DATA_FILE.replace("{chunk", "{chunk_index")
                                                                         .replace("{file", "{file_index"),
             "video_path": None, "features": features,
-            "vitacbullet": {"meta": meta, "keys": key_of, "source": None if source is None else str(source)}}
+            "vitacbullet": {"meta": meta, "keys": key_of, "shapes": shapes, "source": None if source is None else str(source)}}
     write_json_atomic(tmp / "meta" / "info.json", info)
     write_json_atomic(tmp / "meta" / "stats.json", stats)
     if out.exists():
         out.rmdir()
     tmp.rename(out)
     return info
+
+
+def _decode(pa, col, feature: dict, rows: int) -> np.ndarray:
+    """One column of ``rows`` frames as the numpy array of its feature (images decoded from PNG)."""
+    if feature["dtype"] == "image":
+        imgs = [cv2.imdecode(np.frombuffer(c["bytes"], np.uint8), cv2.IMREAD_UNCHANGED) for c in col.to_pylist()]
+        return np.stack([im[..., ::-1] if im.ndim == 3 else im[..., None] for im in imgs])
+    flat = col.combine_chunks()
+    nested = pa.types.is_fixed_size_list(flat.type)
+    while pa.types.is_fixed_size_list(flat.type):
+        flat = flat.flatten()
+    shape = [int(x) for x in feature["shape"]]
+    return np.array(flat.to_numpy(zero_copy_only=False).reshape(rows, *(shape if nested or shape != [1] else [])))
 
 
 def load_lerobot(path) -> tuple[TensorDict, dict]:
@@ -222,38 +236,32 @@ def load_lerobot(path) -> tuple[TensorDict, dict]:
     files = sorted((path / "data").rglob("*.parquet"))
     if not files:
         raise VitacError(f"LeRobot dataset {path} has no data/*.parquet files; export it again")
-    try:
-        table = pa.concat_tables([pq.read_table(f) for f in files])
-    except Exception as e:  # pyarrow raises several types for a damaged file
-        raise VitacError(f"LeRobot dataset {path}: a parquet file is corrupt ({type(e).__name__}: {e}); "
-                         "export it again") from None
     feats = info.get("features", {})
-    out = {}
+    # one file at a time into preallocated tensors: the whole table at once would hold its arrow form,
+    # its numpy copy and the tensors together
+    shapes = {**{n: [] for n in ("episode_index", "frame_index")}, **ours.get("shapes", {})}
     try:
-        for name, key in ours["keys"].items():
-            f, col = feats[name], table.column(name)
-            shape = [int(s) for s in f["shape"]]
-            if f["dtype"] == "image":
-                imgs = [cv2.imdecode(np.frombuffer(c["bytes"], np.uint8), cv2.IMREAD_UNCHANGED)
-                        for c in col.to_pylist()]
-                arr = np.stack([im[..., ::-1] if im.ndim == 3 else im[..., None] for im in imgs])
-            else:
-                flat = col.combine_chunks()
-                while pa.types.is_fixed_size_list(flat.type):
-                    flat = flat.flatten()
-                arr = flat.to_numpy(zero_copy_only=False).reshape(len(table), *([] if shape == [1] and
-                                                                                  not pa.types.is_fixed_size_list(col.type)
-                                                                                  else shape))
-            out[key_tuple(key)] = torch.from_numpy(np.array(arr)).to(getattr(torch, f["dtype"])
-                                                                                 if f["dtype"] != "image" else torch.uint8)
-        episode = torch.from_numpy(table.column("episode_index").to_numpy().astype(np.int64))
-        step = torch.from_numpy(table.column("frame_index").to_numpy().astype(np.int64))
-    except (KeyError, ValueError, TypeError, AttributeError) as e:
-        raise VitacError(f"LeRobot dataset {path} does not match its info.json ({type(e).__name__}: {e}); "
-                         "export it again") from None
-    td = TensorDict({}, batch_size=[len(table)])
-    for k, v in out.items():
-        td.set(k, v)
-    td.set("episode", episode)
-    td.set("step", step)
+        sizes = [pq.ParquetFile(f).metadata.num_rows for f in files]
+        n = sum(sizes)
+        out = {name: torch.empty((n, *shapes.get(name, feats[name]["shape"])),
+                                 dtype=torch.uint8 if feats[name]["dtype"] == "image" else getattr(torch, feats[name]["dtype"]))
+               for name in [*ours["keys"], "episode_index", "frame_index"]}
+        start = 0
+        for f, rows in zip(files, sizes):
+            table = pq.read_table(f, columns=list(out))
+            for name, dest in out.items():
+                dest[start:start + rows] = torch.from_numpy(_decode(pa, table.column(name), feats[name], rows)
+                                                            ).reshape(rows, *dest.shape[1:])
+            start += rows
+            del table
+    except VitacError:
+        raise
+    except Exception as e:  # pyarrow, numpy and torch raise several types for a damaged or mismatched file
+        raise VitacError(f"LeRobot dataset {path}: a data file is corrupt or does not match its info.json "
+                         f"({type(e).__name__}: {e}); export it again") from None
+    td = TensorDict({}, batch_size=[n])
+    for name, key in ours["keys"].items():
+        td.set(key_tuple(key), out[name])
+    td.set("episode", out["episode_index"].long())
+    td.set("step", out["frame_index"].long())
     return td, dict(ours.get("meta") or {})
