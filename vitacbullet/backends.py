@@ -54,9 +54,12 @@ class RayPool:
     def __init__(self, address: str | None = None):
         self.ray = ray_init(address)
         self._refs: dict = {}
+        self._remote: dict = {}  # fn -> its Ray remote function, made (and exported to the cluster) once
 
     def submit(self, fn, *args, num_cpus: float = 1, num_gpus: float = 0) -> cf.Future:
-        ref = self.ray.remote(fn).options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0).remote(*args)
+        if fn not in self._remote:
+            self._remote[fn] = self.ray.remote(fn)
+        ref = self._remote[fn].options(num_cpus=num_cpus, num_gpus=num_gpus, max_retries=0).remote(*args)
         fut = ref.future()
         self._refs[fut] = ref
         return fut

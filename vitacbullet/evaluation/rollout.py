@@ -18,6 +18,7 @@ from torchrl.envs import ParallelEnv, SerialEnv
 from tqdm import tqdm
 
 from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
+from vitacbullet.backends import RayPool, check_backend, run_all
 from vitacbullet.envs import make_env
 from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, check_choice
@@ -28,7 +29,6 @@ from vitacbullet.io import holds_dir, read_json, write_json_atomic
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
 from vitacbullet.tactile.config import check_sensor_revision
 from vitacbullet.tasks import check_task_revision, failure_counts, failure_names, task_class
-from vitacbullet.backends import RayPool, check_backend, run_all
 from vitacbullet.training.checkpoint import load_policy
 from vitacbullet.training.devices import resolve_device
 
