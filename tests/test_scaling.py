@@ -74,6 +74,7 @@ def _rank(rank, port, out):
     loss, _ = ddp(group.shard(_toy_batch()))
     loss.backward()
     torch.save([p.grad for p in model.parameters()], f"{out}/grads_{rank}.pt")
+    del ddp  # its reducer before the process group, as loop.py does: the other order can hang in gloo
     group.close()
 
 
