@@ -2,10 +2,16 @@
 
 Data: a synthetic dataset at the simulator's native resolutions (cameras 128×128, tactile 120×160),
 so the in-model resize is part of the cost. Policies whose module is not importable are skipped.
-Goals (issue #5): ViTacMotor's train step ≤ 1.3× TactileACT's; ≤ 30 ms per chunk on one core.
+Each train step is timed twice in every round: on today's speed paths (algorithms/common/fast.py) and
+under ``plain()``, the paths they replaced; ``train_step_speedup`` is plain over fast, and
+``loss_agreement`` compares the two paths' losses on one fixed batch (dropout off, same seed).
+Goals: ViTacMotor's train step ≤ 1.3× TactileACT's; ≤ 30 ms per chunk on one core; ViTacMotor's and
+DP's train steps ≥ 1.5× faster than the plain paths (issue 33).
 """
 from __future__ import annotations
 
+import contextlib
+import copy
 import statistics
 import tempfile
 import time
@@ -13,6 +19,7 @@ import time
 import torch
 
 from vitacbullet.algorithms import policy_class, policy_names
+from vitacbullet.algorithms.common.fast import make_optimizer, plain
 from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 
@@ -38,7 +45,7 @@ def run(quick: bool = False) -> dict:
     """Policies are built first and timed round-robin, so load drift on a shared machine hits all alike."""
     torch.set_num_threads(1)
     reps = 3 if quick else 10
-    steps, predicts, skipped = {}, {}, []
+    steps, predicts, agree, skipped = {}, {}, {}, []
     with tempfile.TemporaryDirectory() as tmp:
         path = write_synthetic_dataset(f"{tmp}/ds", episodes=2, steps=30, camera_hw=(128, 128),
                                        tactile_hw=(120, 160), flows=False)
@@ -54,7 +61,10 @@ def run(quick: bool = False) -> dict:
             torch.manual_seed(0)
             policy = cls.from_dataset(name, "cpu", info, options)
             policy.fit_stats(td)
+            agree[label] = loss_agreement(policy, td)
+            twin = copy.deepcopy(policy)  # the plain path trains its own copy: both start from equal weights
             steps[label] = _train_step(policy, td)
+            steps[f"{label}/plain"] = _train_step(twin, td, plain_paths=True)
             if getattr(policy, "predict_chunk", None) is not None:
                 predicts[label] = _predict(policy, obs)
         step_ms = {k: [] for k in steps}
@@ -65,9 +75,15 @@ def run(quick: bool = False) -> dict:
             for k, fn in predicts.items():
                 act_ms[k].append(min(_time_ms(fn) for _ in range(2)))
     med = lambda d: {k: round(statistics.median(v[1:]), 1) for k, v in d.items()}
-    out = {"train_step_ms": med(step_ms), "act_latency_ms": med(act_ms)}
+    fast = {k: v for k, v in step_ms.items() if not k.endswith("/plain")}
+    out = {"train_step_ms": med(fast),
+           "train_step_ms_plain": {k: v for k, v in med(step_ms).items() if k.endswith("/plain")},
+           "act_latency_ms": med(act_ms)}
     # per-round ratios (the rows of a round ran back to back), warm-up round dropped
     ratio = lambda a, b: round(statistics.median(x / y for x, y in zip(step_ms[a][1:], step_ms[b][1:])), 3)
+    out["train_step_ms_plain"] = {k.split("/")[0]: v for k, v in out["train_step_ms_plain"].items()}
+    out["train_step_speedup"] = {k: ratio(f"{k}/plain", k) for k in fast}
+    out["loss_agreement"] = agree
     if "vitacmotor" in steps and "tactile_act" in steps:
         out["vitacmotor_over_tactile_act_train_step"] = ratio("vitacmotor", "tactile_act")
     cost = {a: ratio(a, b) for a, b in MAGNITUDE_PAIRS.items() if a in steps and b in steps}
@@ -78,28 +94,51 @@ def run(quick: bool = False) -> dict:
     return out
 
 
+def loss_agreement(policy, td) -> dict:
+    """The loss of one fixed batch on the fast and the plain paths, dropout off (eval mode) and the same
+    seed for the CVAE / diffusion noise: they differ only by the uint8 resize's rounding."""
+    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(policy.config["train"]["batch_size"]),
+                           torch.Generator().manual_seed(0))
+    batch = sampler.sample()
+    policy.eval()
+    losses = []
+    for plain_paths in (False, True):
+        torch.manual_seed(1)
+        with torch.no_grad(), (plain() if plain_paths else contextlib.nullcontext()):
+            out = policy.loss(batch)
+        losses.append(float(sum(v for k, v in out.items() if k.startswith("loss_"))))
+    return {"fast": round(losses[0], 6), "plain": round(losses[1], 6),
+            "relative_difference": round(abs(losses[0] - losses[1]) / max(abs(losses[1]), 1e-12), 8)}
+
+
 def _time_ms(fn) -> float:
     t = time.perf_counter()
     fn()
     return (time.perf_counter() - t) * 1000
 
 
-def _train_step(policy, td):
+def _train_step(policy, td, plain_paths: bool = False):
+    """One optimizer step of the training loop's kind (its optimizer, clipping and hook) on ``policy``;
+    ``plain_paths``: everything, the optimizer included, on the paths algorithms/common/fast.py replaced."""
     hp = policy.config["train"]
     sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
                            torch.Generator().manual_seed(0))
-    opt = torch.optim.AdamW(policy.parameters(), lr=1e-4, foreach=True)
+    paths = plain if plain_paths else contextlib.nullcontext
+    with paths():
+        opt = make_optimizer(policy.param_groups(), float(hp["lr"]), float(hp["weight_decay"]))
     hook = getattr(policy, "on_step_end", None)
 
     def step():
-        policy.train()
-        out = policy.loss(sampler.sample())
-        loss = sum(v for k, v in out.items() if k.startswith("loss_"))
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        if hook is not None:
-            hook(1)
+        with paths():
+            policy.train()
+            out = policy.loss(sampler.sample())
+            loss = sum(v for k, v in out.items() if k.startswith("loss_"))
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), float(hp["grad_clip"]))
+            opt.step()
+            if hook is not None:
+                hook(1)
     return step
 
 

@@ -19,11 +19,12 @@ from torch import nn
 
 from vitacbullet.algorithms.act.configuration_act import ACTConfig
 from vitacbullet.algorithms.common.base import Policy, register_policy, subsample
-from vitacbullet.algorithms.common.encoders import ResNet18, resize
+from vitacbullet.algorithms.common.encoders import ResNet18, resize, rgb_image
+from vitacbullet.algorithms.common.fast import Dropout
 from vitacbullet.algorithms.common.executor import ChunkPolicy
 from vitacbullet.algorithms.common.magnitude import TouchMagnitude
 from vitacbullet.algorithms.common.normalize import Normalizer
-from vitacbullet.algorithms.common.transformer import detr_encoder
+from vitacbullet.algorithms.common.transformer import detr_encoder, ffn_block
 from vitacbullet.data.dataset import action_chunks, first_frame_key, key_str, key_tuple
 from vitacbullet.errors import VitacError
 from vitacbullet.schema import action_reference_index
@@ -56,9 +57,9 @@ class DecoderLayer(nn.Module):
         super().__init__()
         self.self_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
         self.cross_attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
-        self.ffn = nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), nn.Dropout(dropout), nn.Linear(ffn, d))
+        self.ffn = ffn_block(d, ffn, dropout)
         self.norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(3))
-        self.drops = nn.ModuleList(nn.Dropout(dropout) for _ in range(3))
+        self.drops = nn.ModuleList(Dropout(dropout) for _ in range(3))
 
     def forward(self, tgt, query_pos, memory, mem_pos):
         q = tgt + query_pos
@@ -214,8 +215,8 @@ class ACTPolicy(ChunkPolicy, Policy):
 
     # ---- model -------------------------------------------------------------------------------
     def _image(self, x: torch.Tensor, kind: str, hw) -> torch.Tensor:
-        if kind == "rgb":  # uint8 (B, H, W, 3): resizing the uint8 channels-last view is ~10x faster than float
-            return resize(x.permute(0, 3, 1, 2), tuple(hw)).float() / 255.0
+        if kind == "rgb":  # uint8 (B, H, W, 3)
+            return rgb_image(x, tuple(hw))
         elif kind == "tmc":  # (B, h, w) or (B, 1, h, w)
             x = (x.float() if x.dim() == 4 else x.float()[:, None]) / self.tmc_scale
         else:  # flow (B, h, w, 2)

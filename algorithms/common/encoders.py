@@ -89,3 +89,15 @@ def resize(x: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
     y = F.interpolate(x.reshape(-1, *x.shape[-3:]), size=hw, mode="bilinear", antialias=True,
                       align_corners=False)
     return y.reshape(*lead, *y.shape[-3:])
+
+
+def rgb_image(x: torch.Tensor, hw: tuple[int, int]) -> torch.Tensor:
+    """(B, H, W, 3) RGB, uint8 (0–255) or float (0–1) -> (B, 3, h, w) float in [0, 1] resized to ``hw``.
+
+    uint8 is resized first, then converted: resizing the uint8 channels-last view costs about a tenth of
+    resizing floats, and differs from it by the rounding to uint8 (at most 1/255).
+    """
+    x = x.permute(0, 3, 1, 2)
+    if x.dtype != torch.uint8:
+        return resize(x.float(), hw)
+    return resize(x, hw).float() / 255.0

@@ -9,9 +9,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from vitacbullet.algorithms.common.fast import Dropout
+
 
 def ffn_block(d: int, ffn: int, dropout: float) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), nn.Dropout(dropout), nn.Linear(ffn, d))
+    return nn.Sequential(nn.Linear(d, ffn), nn.ReLU(), Dropout(dropout), nn.Linear(ffn, d))
 
 
 def identity(x):
@@ -30,7 +32,7 @@ class DenseLayer(nn.Module):
         self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
         self.ffn = ffn_block(d, ffn, dropout)
         self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
-        self.drop1, self.drop2 = nn.Dropout(dropout), nn.Dropout(dropout)
+        self.drop1, self.drop2 = Dropout(dropout), Dropout(dropout)
         self.form = form
 
     def forward(self, x, pos, segments=None, key_padding_mask=None):

@@ -30,7 +30,8 @@ from torch import nn
 
 from vitacbullet.algorithms.common.base import Policy, register_policy, subsample
 from vitacbullet.algorithms.common.ema import EMA
-from vitacbullet.algorithms.common.encoders import ResNet18, SpatialSoftmax, resize
+from vitacbullet.algorithms.common.encoders import ResNet18, SpatialSoftmax, resize, rgb_image
+from vitacbullet.algorithms.common.fast import is_plain
 from vitacbullet.algorithms.common.executor import ChunkPolicy, predict_rows
 from vitacbullet.algorithms.common.magnitude import TouchMagnitude
 from vitacbullet.algorithms.common.normalize import Normalizer
@@ -256,22 +257,22 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
             return self.proprio_norm(x.float())
         b, n = x.shape[:2]
         kind = key[0]
+        hw = (cfg.image_size, cfg.image_size) if kind == "pixels" else tuple(cfg.tactile_size)
         if kind in ("pixels", "tactile"):
             if x.shape[-1] != 3:
                 raise VitacError(f"{key!r} must be (..., H, W, 3) RGB, got shape {tuple(x.shape)}")
-            img = x.flatten(0, 1).permute(0, 3, 1, 2).float()
-            img = img / 255.0 if x.dtype == torch.uint8 else img
+            if is_plain():  # the path rgb_image replaces: float conversion, then resize
+                img = x.flatten(0, 1).permute(0, 3, 1, 2).float()
+                img = resize(img / 255.0 if x.dtype == torch.uint8 else img, hw)
+            else:
+                img = rgb_image(x.flatten(0, 1), hw)
         elif kind == "tmc":
             img = x.flatten(0, 1).float()
-            img = (img if img.dim() == 4 else img.unsqueeze(1)) / self.tmc_scale
+            img = resize((img if img.dim() == 4 else img.unsqueeze(1)) / self.tmc_scale, hw)
         else:  # flow: (..., h, w, 2)
-            img = x.flatten(0, 1).permute(0, 3, 1, 2).float() / self.flow_scale
-        if kind == "pixels":
-            img = resize(img, (cfg.image_size, cfg.image_size))
-            if cfg.crop_size:
-                img = self._crop(img, cfg.crop_size, train)
-        else:
-            img = resize(img, tuple(cfg.tactile_size))
+            img = resize(x.flatten(0, 1).permute(0, 3, 1, 2).float() / self.flow_scale, hw)
+        if kind == "pixels" and cfg.crop_size:
+            img = self._crop(img, cfg.crop_size, train)
         return img.reshape(b, n, *img.shape[1:])
 
     @staticmethod

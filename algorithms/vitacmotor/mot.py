@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vitacbullet.algorithms.common.fast import Dropout
 from vitacbullet.algorithms.common.transformer import DenseLayer, LayerStack, ffn_block, identity, residual
 
 __all__ = ["CrossAttentionLayer", "DenseLayer", "FusionEncoder", "MoTLayer"]
@@ -33,7 +34,7 @@ class MoTLayer(nn.Module):
         self.ffn = nn.ModuleList(ffn_block(d, ffn, dropout) for _ in m)
         self.norm_attn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
         self.norm_ffn = nn.ModuleList(nn.LayerNorm(d) for _ in m)
-        self.drop = nn.Dropout(dropout)
+        self.drop = Dropout(dropout)
         for proj in self.in_proj:  # the same init as nn.MultiheadAttention (the dense layer)
             nn.init.xavier_uniform_(proj.weight)
             nn.init.zeros_(proj.bias)
@@ -76,7 +77,7 @@ class CrossAttentionLayer(nn.Module):
         self.cross_attn = nn.ModuleList([mk(), mk()])
         self.ffn = nn.ModuleList([ffn_block(d, ffn, dropout), ffn_block(d, ffn, dropout)])
         self.norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(6))
-        self.drop = nn.Dropout(dropout)
+        self.drop = Dropout(dropout)
         self.form = form
 
     def forward(self, x, pos, segments, key_padding_mask=None):

@@ -17,7 +17,8 @@ config.json = ``policy.config`` + {"checkpoint": {step, format_version, versions
 
 Randomness: the global torch RNG (seeded once with ``seed``; used by init, dropout, CVAE noise, diffusion
 noise) and the replay buffer's own ``torch.Generator`` are both saved in train_state.pt, so ``--resume``
-continues bit-exactly. Use ``torch.*`` random draws (not numpy/random) inside policies.
+continues bit-exactly. Use ``torch.*`` random draws inside policies, or seed another generator from one
+(as the CPU ``Dropout`` of algorithms/common/fast.py seeds NumPy's PCG64).
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from torchrl.record import CSVLogger
 from tqdm import tqdm
 
 from vitacbullet.algorithms.common.base import policy_class
+from vitacbullet.algorithms.common.fast import make_optimizer
 from vitacbullet.algorithms.common.train_presets import PRESETS
 from vitacbullet.data.dataset import (BatchSpec, ChunkSampler, dataset_info, fixed_batches, load_dataset,
                                       split_by_episode)
@@ -171,7 +173,7 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     gen = torch.Generator().manual_seed(seed + 1)
     group.shard_size(int(hp["batch_size"]))
     sampler = ChunkSampler(train_td, spec, int(hp["batch_size"]), gen)
-    opt = torch.optim.AdamW(model.param_groups(), lr=float(hp["lr"]), weight_decay=float(hp["weight_decay"]), foreach=True)
+    opt = make_optimizer(model.param_groups(), float(hp["lr"]), float(hp["weight_decay"]))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cosine_with_warmup(int(hp["warmup_steps"]), total))
     start = 0
     if state is not None:
