@@ -1,7 +1,8 @@
-"""Demo recording throughput (frames/s) with 1 and 2 collector workers, whiteboard erasing, default resolutions.
+"""Demo recording throughput (frames/s) with 1 and 2 workers, whiteboard erasing, default resolutions.
 
-Note: each worker process runs single-threaded; the ratio workers_2 / workers_1 is what tells whether
-collection parallelises (goal ≥ 1.7× on 2 cores). Includes process start-up and TMC post-processing.
+``--workers 1`` records in this process (a torchrl Collector); ``--workers 2`` in two one-env processes
+(vitacbullet/backends.py), each single-threaded. The ratio workers_2 / workers_1 tells whether
+collection parallelises (goal ≥ 1.5× on 2 cores). Includes process start-up and TMC post-processing.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from vitacbullet.data.demos import DemoRecorder
 
 
 def run(quick: bool = False) -> dict:
-    episodes = 2 if quick else 4
+    episodes = 2 if quick else 6
     out = {}
     with tempfile.TemporaryDirectory() as d:
         for w in (1, 2):

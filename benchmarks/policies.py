@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import os
 import statistics
 import tempfile
 import time
@@ -91,7 +92,59 @@ def run(quick: bool = False) -> dict:
         out["touch_magnitude_train_step_ratio"] = cost
     if skipped:
         out["policies_skipped"] = skipped
+    out.update(_breakdown_and_threads(td, info, reps))
     return out
+
+
+BREAKDOWN = ("vitacmotor", "dp")
+
+
+def _breakdown_and_threads(td, info, reps: int) -> dict:
+    """Where the fast train step of ViTacMotor and DP goes (ms per phase, medians), and the whole step
+    on 2 threads beside 1 (on a machine with 2 cores or more), timed round-robin."""
+    phases, threads = {}, {}
+    two = (os.cpu_count() or 1) >= 2
+    for name in BREAKDOWN:
+        if name not in policy_names():
+            continue
+        torch.manual_seed(0)
+        policy = policy_class(name).from_dataset(name, "cpu", info, {})
+        policy.fit_stats(td)
+        hp = policy.config["train"]
+        sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
+                               torch.Generator().manual_seed(0))
+        opt = make_optimizer(policy.param_groups(), float(hp["lr"]), float(hp["weight_decay"]))
+        policy.train()
+        ms = {k: [] for k in ("sample", "forward", "backward", "clip", "optimizer")}
+        whole = {1: [], 2: []}
+        for r in range(reps + 1):
+            for n_threads in ((1, 2) if two else (1,)):
+                torch.set_num_threads(n_threads)
+                t = [time.perf_counter()]
+                batch = sampler.sample()
+                t.append(time.perf_counter())
+                loss = sum(v for k, v in policy.loss(batch).items() if k.startswith("loss_"))
+                t.append(time.perf_counter())
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                t.append(time.perf_counter())
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), float(hp["grad_clip"]))
+                t.append(time.perf_counter())
+                opt.step()
+                policy.on_step_end(1)
+                t.append(time.perf_counter())
+                if r:  # the first round warms up
+                    whole[n_threads].append((t[-1] - t[0]) * 1e3)
+                    if n_threads == 1:
+                        for k, a, b in zip(ms, t, t[1:]):
+                            ms[k].append((b - a) * 1e3)
+        torch.set_num_threads(1)
+        phases[name] = {k: round(statistics.median(v), 1) for k, v in ms.items()}
+        if two:
+            threads[name] = {"1_thread_ms": round(statistics.median(whole[1]), 1),
+                             "2_threads_ms": round(statistics.median(whole[2]), 1),
+                             "speedup": round(statistics.median(a / b for a, b in zip(whole[1], whole[2])), 3)}
+    return {"train_step_breakdown_ms": phases, **({"train_step_threads": threads} if threads else {})}
 
 
 def loss_agreement(policy, td) -> dict:

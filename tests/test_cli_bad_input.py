@@ -43,6 +43,7 @@ CASES = {
     "train-budget-0": (TRAIN + ["--budget-minutes", "0"], "--budget-minutes"),
     "train-budget-and-steps": (TRAIN + ["--budget-minutes", "5", "--steps", "10"], "--budget-minutes and --steps"),
     "train-seed-neg": (TRAIN + ["--seed", "-1"], "--seed"),
+    "train-threads-0": (TRAIN + ["--threads", "0"], "--threads"),
     "train-eval-every-0": (TRAIN + ["--eval-every", "0", "--eval-episodes", "1"], "--eval-every"),
     "train-eval-episodes-neg": (TRAIN + ["--eval-every", "5", "--eval-episodes", "-2"], "--eval-episodes"),
     "train-eval-every-text": (TRAIN + ["--eval-every", "often", "--eval-episodes", "1"], "--eval-every"),

@@ -1,16 +1,23 @@
 """Where the parallel parts of ``demos``, ``eval`` and ``benchmark`` run: ``--backend local | ray``.
 
-``local`` (the default) is torchrl's collectors and ParallelEnv on this machine's processes. ``ray``
-fans the same work out as Ray tasks (``pip install -e ".[ray]"``), on a local Ray instance or on the
-cluster at ``--address``: one task per demo attempt, per evaluation episode, or per benchmark cell
-(a training cell asks for its threads' CPUs and, with ``--device cuda``, one GPU). Each unit is seeded
-by its own index exactly as locally, and writes its result into the output folder as locally, so the
-outcome is the same file for file (demos) or episode for episode (eval), and ``--resume`` works as
-before. On a cluster the output folder must be on a file system every node sees.
+The unit of work is one demo attempt, one evaluation episode, or one benchmark cell, each seeded by its
+own index and writing its result into the output folder, so the outcome is the same file for file
+(demos) or episode for episode (eval) wherever it runs, and ``--resume`` works as before.
+
+``local`` (the default): with ``--workers 1`` the work runs in this process (torchrl's ``Collector``,
+an in-process env); with ``--workers N`` as N independent one-env processes (``ProcessPool``) that
+each record attempts or run episodes by themselves. Why not torchrl's ``ParallelEnv`` /
+``MultiSyncCollector``: their parent steps every env in lock step and spin-waits on its workers, so
+on 2 cores two workers were no faster than one env (``vitacbullet bench --only demos evaluation``
+measures both). ``ray`` fans the same units out as Ray tasks (``pip install -e ".[ray]"``), on a local
+Ray instance or on the cluster at ``--address`` (a training cell asks for its threads' CPUs and, with
+``--device cuda``, one GPU). On a cluster the output folder must be on a file system every node sees.
 """
 from __future__ import annotations
 
 import concurrent.futures as cf
+import concurrent.futures.process  # noqa: F401  (cf.process.BrokenProcessPool)
+import multiprocessing as mp
 import os
 
 from vitacbullet.errors import VitacError, check_choice
@@ -80,9 +87,44 @@ class RayPool:
         return False
 
 
+def _one_thread() -> None:
+    import cv2
+    import torch
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+
+
+class ProcessPool(cf.ProcessPoolExecutor):
+    """``workers`` one-thread processes on this machine with ``RayPool``'s ``submit`` signature (the local
+    backend's ``--workers N``). Spawned, not forked: a fork of a process whose OpenMP threads have run can
+    hang in the child."""
+
+    def __init__(self, workers: int):
+        super().__init__(max_workers=int(workers), mp_context=mp.get_context("spawn"), initializer=_one_thread)
+
+    def submit(self, fn, *args, num_cpus: float = 1, num_gpus: float = 0) -> cf.Future:
+        return super().submit(fn, *args)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """``cancel_futures`` also stops the running units (their workers are terminated), as RayPool does."""
+        if cancel_futures:
+            for proc in list((self._processes or {}).values()):
+                proc.terminate()
+        super().shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+def pool_for(backend: str, workers: int, address: str | None = None):
+    """The pool the units of a job run on: Ray tasks, ``workers`` local processes, or None (in this
+    process, for ``--workers 1`` on the local backend)."""
+    if check_backend(backend) == "ray":
+        return RayPool(address)
+    return ProcessPool(workers) if workers > 1 else None
+
+
 def run_all(pool, fn, jobs: list, on_result, limit: int, num_cpus: float = 1) -> None:
     """``fn(*job)`` for every job on ``pool``, at most ``limit`` at once, ``on_result(job, result)`` in the
-    order they finish; ``on_result`` returning True stops submitting (the rest are cancelled)."""
+    order they finish; ``on_result`` returning True stops: the units still running are stopped and the
+    rest never start (a unit writes its result atomically, so a stopped one leaves nothing half-done)."""
     todo, running = list(jobs), {}
     try:
         while todo or running:
@@ -90,10 +132,17 @@ def run_all(pool, fn, jobs: list, on_result, limit: int, num_cpus: float = 1) ->
                 job = todo.pop(0)
                 running[pool.submit(fn, *job, num_cpus=num_cpus)] = job
             finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            stop = False
             for f in finished:
-                if on_result(running.pop(f), f.result()):
-                    todo.clear()
+                stop = bool(on_result(running.pop(f), f.result())) or stop
+            if stop:
+                pool.shutdown(wait=True, cancel_futures=True)
+                return
         pool.shutdown(wait=False)
+    except cf.process.BrokenProcessPool:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise VitacError("a worker process died (killed, or out of memory); finished units are kept: "
+                         "rerun with --resume, with fewer --workers if memory ran out") from None
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import torch
+
 from vitacbullet.algorithms import policy_names
 from vitacbullet.commands import input_path, nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.errors import VitacError, check_choice
@@ -37,6 +39,9 @@ def add_arguments(p):
     p.add_argument("--nproc", type=positive_int, default=None, metavar="N",
                    help="data-parallel training over N processes on this machine (torchrun, DDP: gloo on the "
                         "CPU, nccl on GPUs, one GPU per process); the global batch stays the preset's")
+    p.add_argument("--threads", type=positive_int, default=1, metavar="N",
+                   help="torch threads (default 1: on 2 idle cores 2 threads were 1.2x faster, but 80x slower "
+                        "while anything else ran on the other core; docs/speed.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--eval-every", type=positive_int, default=None, metavar="K",
                    help="roll the policy out every K steps and at the end (with --eval-episodes): "
@@ -76,6 +81,7 @@ def run(args) -> int:
         raise VitacError("--budget-minutes and --steps both set the run's length; give one of them")
     if args.nproc is not None and args.nproc > 1:
         return launch(strip_nproc(args._argv), args.nproc)
+    torch.set_num_threads(args.threads)
     evaluator = TrainEval(args.eval_every, args.eval_episodes) if args.eval_every else None
     summary = train(args.policy, args.data, args.out, preset=args.preset, steps=args.steps, resume=args.resume,
                     options=options, seed=args.seed, device=device, amp=args.amp, progress=not args.no_progress,

@@ -27,11 +27,11 @@ import tensordict
 import torch
 import torchrl
 from tensordict import TensorDict
-from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.collectors import Collector
 from tqdm import tqdm
 
 from vitacbullet import __version__
-from vitacbullet.backends import RayPool, check_backend, run_all
+from vitacbullet.backends import check_backend, pool_for, run_all
 from vitacbullet.data.dataset import load_memmap
 from vitacbullet.envs.expert import ExpertPolicy
 from vitacbullet.envs.torchrl_env import VitacTorchEnv, episode_seed
@@ -142,18 +142,6 @@ class DemoRecorder:
             kept = self._enough(done)
             return self._consolidate(kept, done)
 
-    def _collectors(self, done: dict):
-        skip = sorted(done)
-        fns = [functools.partial(make_demo_env, self.task,
-                                 {"seed": self.seed, "first": w, "stride": self.workers, "skip": skip},
-                                 self.env_kwargs) for w in range(self.workers)]
-        fpb = 64
-        if self.workers == 1:
-            return Collector(fns[0], ExpertPolicy(), frames_per_batch=fpb, total_frames=-1,
-                             auto_register_policy_transforms=False)
-        return MultiSyncCollector(fns, ExpertPolicy(), frames_per_batch=fpb * self.workers, total_frames=-1,
-                                  cat_results="stack", auto_register_policy_transforms=False)
-
     def _collect(self, done: dict) -> None:
         est_steps = _max_steps(self.task)
         fb = frame_bytes(self.env_kwargs, self.flows)
@@ -163,21 +151,24 @@ class DemoRecorder:
         successes = sum(1 for r in done.values() if r["success"])
         bar = tqdm(total=self.n, initial=min(successes, self.n), desc=f"demos {self.task}", unit="ep",
                    disable=not self.progress)
-        if self.backend == "ray":
-            return self._collect_ray(done, successes, bar)
-        collector = self._collectors(done)
-        buffers: dict[int, list] = {}
+        pool = pool_for(self.backend, self.workers, self.address)
+        if pool is not None:
+            return self._collect_pool(pool, done, successes, bar)
+        collector = Collector(functools.partial(make_demo_env, self.task, {"seed": self.seed, "first": 0,
+                                                                          "stride": 1, "skip": sorted(done)},
+                                                self.env_kwargs),
+                              ExpertPolicy(), frames_per_batch=64, total_frames=-1,
+                              auto_register_policy_transforms=False)
+        buf: list = []
         try:
             for batch in collector:
-                rows = batch.unsqueeze(0) if batch.ndim == 1 else batch
-                for w in range(rows.shape[0]):
-                    for ep in self._episodes_from(rows[w], buffers.setdefault(w, [])):
-                        r = self._write_attempt(ep)
-                        done[r["attempt"]] = r
-                        successes += r["success"]
-                        bar.n = min(successes, self.n)
-                        bar.set_postfix(attempted=len(done), success_rate=f"{successes / len(done):.2f}")
-                        bar.refresh()
+                for ep in self._episodes_from(batch, buf):
+                    r = self._write_attempt(ep)
+                    done[r["attempt"]] = r
+                    successes += r["success"]
+                    bar.n = min(successes, self.n)
+                    bar.set_postfix(attempted=len(done), success_rate=f"{successes / len(done):.2f}")
+                    bar.refresh()
                 if self._enough(done) is not None:
                     break
                 if len(done) >= self.max_attempts:
@@ -187,8 +178,8 @@ class DemoRecorder:
             collector.shutdown()
             bar.close()
 
-    def _collect_ray(self, done: dict, successes: int, bar) -> None:
-        """The attempts as Ray tasks (vitacbullet/backends.py), ``workers`` at a time, in attempt order."""
+    def _collect_pool(self, pool, done: dict, successes: int, bar) -> None:
+        """The attempts as tasks of ``pool`` (vitacbullet/backends.py), ``workers`` at a time, in attempt order."""
         state = {"successes": successes}
 
         def on_result(job, r):
@@ -202,7 +193,7 @@ class DemoRecorder:
         jobs = [(self.task, self.seed, self.env_kwargs, self.flows, str(self.out), k)
                 for k in range(self.max_attempts) if k not in done]
         try:
-            run_all(RayPool(self.address), record_attempt, jobs, on_result, limit=self.workers)
+            run_all(pool, record_attempt, jobs, on_result, limit=self.workers)
         finally:
             bar.close()
         if self._enough(done) is None:

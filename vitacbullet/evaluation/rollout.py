@@ -1,11 +1,12 @@
 """Closed-loop evaluation of a checkpoint: the same fixed episode seeds for every method.
 
-Episodes run in a torchrl ``ParallelEnv`` (``workers`` processes) with the TMC transform inside each
-worker; the policy acts on the whole batch and its executor is reset per env row when that row's
-episode ends. Episode k of an evaluation seeded S always starts from ``episode_seed(EVAL_BASE + S, k)``,
+``evaluate`` (a checkpoint) runs its episodes in this process with ``workers=1``, and as independent
+one-env processes with ``workers=N`` or on Ray (vitacbullet/backends.py). ``evaluate_policy`` rolls
+out a policy already in memory (evaluation during training), in a torchrl ``ParallelEnv`` of
+``workers`` envs with the TMC transform inside each: the policy acts on the whole batch and its
+executor is reset per env row when that row's episode ends. Episode k of an evaluation seeded S always starts from ``episode_seed(EVAL_BASE + S, k)``,
 whichever method, worker count or resume, so methods are compared on identical initial states.
 Every finished episode is written at once (``OUT/episodes/0007.json``): ``--resume`` keeps them.
-``evaluate_policy`` is the part that rolls out a policy already in memory (evaluation during training).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from torchrl.envs import ParallelEnv, SerialEnv
 from tqdm import tqdm
 
 from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
-from vitacbullet.backends import RayPool, check_backend, run_all
+from vitacbullet.backends import check_backend, pool_for, run_all
 from vitacbullet.envs import make_env
 from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, check_choice
@@ -88,8 +89,9 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     the policy chose for it, for analyses that record what a policy did step by step (``bulb_yaw
     --trace``, ``pencil_trace``).
 
-    ``backend="ray"``: each episode is a Ray task (vitacbullet/backends.py, ``workers`` at a time, on the
-    Ray instance at ``address`` or a local one), with the same outcome as here, episode for episode.
+    ``workers`` > 1 or ``backend="ray"``: each episode is a task of a local process pool or of Ray
+    (vitacbullet/backends.py, ``workers`` at a time; Ray at ``address`` or a local instance), with the
+    same outcome as in this process, episode for episode.
 
     ``device``: where the policy runs (the env stays on the CPU); outcomes on a GPU can differ from the
     CPU's, because contact amplifies the last bits of a float, so compare runs on one device.
@@ -134,17 +136,25 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     for f in ep_dir.glob("*.json"):
         r = read_json(f, "episode result")
         done[int(r["episode"])] = r
-    if backend == "ray":
+    if observe is not None and backend == "ray":
+        raise VitacError("a step-by-step trace (observe) runs in this process; drop --backend ray")
+    # a trace watches every step here, so its workers stay envs of this process (ParallelEnv)
+    pool = None
+    if observe is None and (backend == "ray" or workers > 1) and len(done) < episodes:
+        check_layout(policy, task, lighting, variation, max_steps)
+        pool = pool_for(backend, workers, address)
+    if pool is not None:
         jobs = [(str(checkpoint), str(policy.device), execution, task, EVAL_BASE + int(seed), str(out), k, lighting,
                  variation, video, max_steps) for k in range(episodes) if k not in done]
-        bar = tqdm(total=len(jobs), desc=f"eval {cfg['policy']} (ray)", unit="ep", disable=not progress)
+        bar = tqdm(total=len(jobs), desc=f"eval {cfg['policy']} ({workers} workers)", unit="ep",
+                   disable=not progress, position=position)
 
         def finished(job, rec):
             done[rec["episode"]] = rec
             bar.update(1)
 
         try:
-            run_all(RayPool(address), eval_episode, jobs, finished, limit=workers)
+            run_all(pool, eval_episode, jobs, finished, limit=workers)
         finally:
             bar.close()
         results = [done[k] for k in sorted(done) if k < episodes]
@@ -200,11 +210,7 @@ def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done:
     video = video if out is not None else 0
     cfg = policy.config
     todo = [k for k in range(episodes) if k not in done] if todo is None else sorted(todo)
-    env_kwargs = env_kwargs_for(cfg)
-    env_kwargs.update(lighting=lighting, variation=variation)
-    if max_steps:
-        env_kwargs["max_steps"] = max_steps
-    flows = any(k.startswith("flow/") for k in cfg["obs_keys"])
+    env_kwargs, flows = _env_layout(cfg, lighting, variation, max_steps)
     names = failure_names(tcls)
     videos = {}
     if todo:
@@ -220,6 +226,25 @@ def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done:
         finally:
             env.close(raise_if_closed=False)  # a spec check may fail before the workers start
     return [done[k] for k in sorted(done) if k < episodes]
+
+
+def _env_layout(cfg: dict, lighting: str, variation: str, max_steps: int | None) -> tuple:
+    """(make_env keyword arguments, whether flows are needed) of an evaluation of a checkpoint ``cfg``."""
+    env_kwargs = dict(env_kwargs_for(cfg), lighting=lighting, variation=variation)
+    if max_steps:
+        env_kwargs["max_steps"] = max_steps
+    return env_kwargs, any(k.startswith("flow/") for k in cfg["obs_keys"])
+
+
+def check_layout(policy, task: str, lighting: str, variation: str, max_steps: int | None) -> None:
+    """The layout error of ``check_obs_keys`` here, before any worker starts (a one-line error, not one per
+    worker)."""
+    env_kwargs, flows = _env_layout(policy.config, lighting, variation, max_steps)
+    env = make_eval_env(task, {"seed": 0, "first": 0, "stride": 1, "skip": []}, env_kwargs, flows)
+    try:
+        policy.check_obs_keys(env.observation_spec)
+    finally:
+        env.close()
 
 
 def _ensemble_setting(cfg) -> dict:
