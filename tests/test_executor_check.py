@@ -97,22 +97,22 @@ def test_the_default_env_is_the_cpu_presets_demo_env():
 
 def test_family_defaults_come_from_the_config_classes():
     act, dp = family_executor("act"), family_executor("dp")
-    assert (act.kind, act.chunk_size, act.param) == ("ensemble", 25, 0.01)
+    assert (act.kind, act.chunk_size, act.param) == ("ensemble", 10, 0.01)
     assert (dp.kind, dp.chunk_size, dp.param) == ("queue", 16, 8)
     assert family_executor("policy_consensus").name == dp.name
-    merged = resolve_executors(["act", "vitacmotor"], ["ensemble:25:0.01", "queue:25:4"])
-    assert [(e.name, e.families) for e in merged] == [("ensemble:25:0.01", ("act", "vitacmotor")),
+    merged = resolve_executors(["act", "vitacmotor"], ["ensemble:10:0.01", "queue:25:4"])
+    assert [(e.name, e.families) for e in merged] == [("ensemble:10:0.01", ("act", "vitacmotor")),
                                                       ("queue:25:4", ())]
 
 
 def test_a_newest_weighted_ensemble_keeps_up_with_the_expert_where_acts_lags():
     """The failure the check was made for: ACT's own ensemble (c = 0.01, nearly a plain mean of 25 stale
-    chunks, still the ACT family's default) lags the expert. On revision 1 of the whiteboard it pressed
+    chunks, the ACT family's default before recipe revision 4) lags the expert. On revision 1 of the whiteboard it pressed
     through the board at the first press; on revision 2's gentler press it does not any more, but on the
     tube it has not grasped by step 150, where the expert acting directly, a newest-weighted ensemble
     (c = -1) and a queue of one action per chunk have (results/executor_check/)."""
     env = dict(TINY, max_steps=150)
-    specs = resolve_executors(["act"], ["ensemble:25:-1", "queue:16:1"])
+    specs = resolve_executors([], ["ensemble:25:0.01", "ensemble:25:-1", "queue:16:1"])
     res = executor_check("tube_collection", 1, specs, chunk_models=("hold",), env_kwargs=env, progress=False)
     grasped = {r["executor"]: r["per_episode"][0]["stages"]["grasp_tube"] for r in res["runs"]}
     assert grasped == {"ensemble:25:0.01": False, "ensemble:25:-1": True, "queue:16:1": True}

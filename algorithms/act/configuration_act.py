@@ -45,14 +45,18 @@ ACT_PRESETS = {
                            chunk_size=8, dropout=0.0, camera_hw=(32, 32), tactile_hw=(24, 32), corr_hw=(24, 32),
                            resnet_width=8),
              "train": {}},
+    # cpu: relative actions and 10-step chunks since recipe revision 4 (the whiteboard ladder, results log
+    # entries 22-25: relative frame rung 3, 10-step chunks rung 6, whole task 3/15 -> 9/15 with longer
+    # training, 15/50 against ACT*'s 3/50 at that recipe)
     "cpu": {"model": dict(hidden=128, ffn=512, heads=4, enc_layers=2, dec_layers=3, vae_enc_layers=2, latent_dim=32,
-                          chunk_size=25, dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64), corr_hw=(36, 48),
-                          resnet_width=16, corr_resnet_width=8),
+                          chunk_size=10, action_frame="relative", dropout=0.1, camera_hw=(64, 64), tactile_hw=(48, 64),
+                          corr_hw=(36, 48), resnet_width=16, corr_resnet_width=8),
             "train": {}},
-    # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18.
+    # Table 6 of the paper; images at the simulator's native size; full-width ResNet-18. Relative actions
+    # as at the cpu preset (not measured at this size); the paper's 100-step chunks.
     "paper": {"model": dict(hidden=512, ffn=3200, heads=8, enc_layers=4, dec_layers=7, vae_enc_layers=4, latent_dim=32,
-                            chunk_size=100, beta=10.0, dropout=0.1, camera_hw=(128, 128), tactile_hw=(120, 160),
-                            corr_hw=(120, 160), resnet_width=64),
+                            chunk_size=100, action_frame="relative", beta=10.0, dropout=0.1, camera_hw=(128, 128),
+                            tactile_hw=(120, 160), corr_hw=(120, 160), resnet_width=64),
               "train": {}},
 }
 

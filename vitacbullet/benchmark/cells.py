@@ -321,8 +321,9 @@ class Benchmark:
 # such cell.json; a resumed benchmark refuses a finished cell of another recipe, so one table never mixes
 # recipes (--report-only still reads them, and the report names the revisions it holds).
 # 1: every cell up to commit 6a4df94 (touch encoders blind to magnitude); 2: touch_magnitude on (68b78ea);
-# 3: an equal time budget per cpu training cell (TRAIN_BUDGET_S).
-RECIPE_REVISION = 3
+# 3: an equal time budget per cpu training cell (TRAIN_BUDGET_S); 4: the ACT family's relative actions at
+# both presets and 10-step chunks at the cpu preset (algorithms/act/configuration_act.py).
+RECIPE_REVISION = 4
 
 
 def check_recipe_revision(rec: dict, cell: Path) -> None:
