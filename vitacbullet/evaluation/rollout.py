@@ -4,8 +4,9 @@
 one-env processes with ``workers=N`` or on Ray (vitacbullet/backends.py). ``evaluate_policy`` rolls
 out a policy already in memory (evaluation during training), in a torchrl ``ParallelEnv`` of
 ``workers`` envs with the TMC transform inside each: the policy acts on the whole batch and its
-executor is reset per env row when that row's episode ends. Episode k of an evaluation seeded S always starts from ``episode_seed(EVAL_BASE + S, k)``,
-whichever method, worker count or resume, so methods are compared on identical initial states.
+executor is reset per env row when that row's episode ends. Episode k of an evaluation seeded S
+always starts from ``episode_seed(EVAL_BASE + S, k)``, whichever method, worker count or resume, so
+methods are compared on identical initial states.
 Every finished episode is written at once (``OUT/episodes/0007.json``): ``--resume`` keeps them.
 """
 from __future__ import annotations
