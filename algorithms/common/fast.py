@@ -10,7 +10,8 @@ bench --only policies`` times both in one run (docs/speed.md). On one CPU thread
   probability is quantized to 1/65536 (0.1 is 0.100006). Off the CPU it is ``nn.Dropout``.
 - ``make_optimizer``: AdamW's fused kernel (one pass over all weights) instead of ``foreach``, which
   on CPU falls back to a Python loop of a dozen ops per weight tensor.
-- ``rgb_image`` (encoders.py): uint8 images are resized before the float conversion.
+- DP's image preprocessing resizes uint8 images before the float conversion (``rgb_image`` in
+  encoders.py, the ACT family's path already); under ``plain()`` it converts first.
 """
 from __future__ import annotations
 
