@@ -19,7 +19,7 @@ def add_arguments(p):
     p.add_argument("--out", required=True, type=output_dir("a demo recording"), help="dataset directory")
     p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--workers", type=positive_int, default=1,
-                   help="collector worker processes (with --backend ray: attempts run at once)")
+                   help="attempts recorded at once, each in its own one-env process (1: in this process)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted recording in --out")
     p.add_argument("--flows", action="store_true", help="also store cumulative/transient flows (for the cumulative ablation)")
     p.add_argument("--camera-hw", type=positive_int, nargs=2, default=None, metavar=("H", "W"))

@@ -20,7 +20,7 @@ def add_arguments(p):
     p.add_argument("--variation", default="none", help="none | object")
     p.add_argument("--video", type=nonneg_int, default=0, metavar="K", help="write MP4s of the first K episodes")
     p.add_argument("--workers", type=positive_int, default=1,
-                   help="env processes (torchrl ParallelEnv; with --backend ray: episodes run at once)")
+                   help="episodes run at once, each in its own one-env process (1: in this process)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="selects the fixed list of episode seeds")
     p.add_argument("--task", default=None, help="defaults to the checkpoint's task; another one is an error")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's)")
