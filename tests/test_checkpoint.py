@@ -183,3 +183,29 @@ def test_a_time_budget_sets_the_total_and_trains_as_that_many_steps(tiny_demos, 
     assert all(torch.equal(a[k], c[k]) for k in a)
     with pytest.raises(VitacError, match="budget needs no --steps"):
         train("act", data, tmp_path / "both", preset="tiny", steps=5, budget_s=1.0, progress=False)
+
+
+def test_a_half_precision_export_evaluates_close_to_the_original(saved, tmp_path):
+    """Large tensors in float16, the normalization statistics exact, float32 after loading, close actions,
+    a smaller file, no training state (it does not resume), and the CLI's one line."""
+    from safetensors.torch import load_file
+
+    from vitacbullet.cli import main
+    from vitacbullet.training.checkpoint import HALF_MIN_ELEMENTS
+
+    p, td, run = saved
+    assert main(["export", str(run), "--format", "half", "--out", str(tmp_path / "half")]) == 0
+    stored = load_file(str(tmp_path / "half" / "model.safetensors"))
+    big = [k for k, v in stored.items() if v.is_floating_point() and v.numel() >= HALF_MIN_ELEMENTS]
+    assert big and all(stored[k].dtype == torch.float16 for k in big)
+    assert stored["action_norm.shift"].dtype == torch.float32
+    assert torch.equal(stored["action_norm.shift"], p.state_dict()["action_norm.shift"])
+    q = load_policy(tmp_path / "half")
+    assert all(prm.dtype == torch.float32 for prm in q.parameters())
+    assert read_config(tmp_path / "half")["checkpoint"]["precision"] == "float16"
+    obs = td[:3].clone()
+    a, b = p.predict_chunk(obs), q.predict_chunk(obs)
+    assert not torch.equal(a, b) and torch.allclose(a, b, atol=2e-2)  # rounded, but the same policy
+    full = (resolve_checkpoint(run) / "model.safetensors").stat().st_size
+    assert (tmp_path / "half" / "model.safetensors").stat().st_size < 0.7 * full
+    assert not (tmp_path / "half" / "train_state.pt").exists()

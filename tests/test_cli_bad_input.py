@@ -135,6 +135,7 @@ CASES = {
     "eval-backend": (EVAL + ["--backend", "dask"], "unknown backend 'dask'"),
     "benchmark-backend": (BENCHMARK + ["--backend", "slurm"], "unknown backend 'slurm'"),
     "export-format": (["export", "{dir}", "--format", "rlds", "--out", "{out}"], "invalid choice: 'rlds'"),
+    "export-half-not-a-checkpoint": (["export", "{dir}", "--format", "half", "--out", "{out}"], "checkpoint"),
     "eval-task": (EVAL + ["--task", "juggling"], "unknown task 'juggling'"),
     "eval-lighting": (EVAL + ["--lighting", "dark"], "unknown lighting mode 'dark'"),
     "eval-variation": (EVAL + ["--variation", "color"], "unknown variation 'color'"),

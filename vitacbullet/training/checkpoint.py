@@ -7,7 +7,8 @@ Layout of a training run directory ``RUN``::
 
 Each step directory is written complete under a temporary name and renamed into place (os.replace),
 then ``latest.json`` is replaced atomically, so a killed job leaves the previous checkpoint intact.
-``load_policy`` accepts RUN or a step directory.
+``load_policy`` accepts RUN or a step directory, and a half-precision export (``export_half``:
+model.safetensors + config.json, for sharing; ``vitacbullet export CKPT --format half``).
 """
 from __future__ import annotations
 
@@ -71,6 +72,35 @@ def save_checkpoint(run_dir, policy, step: int, train_state: dict | None = None,
     for old in steps[:-keep_last] if keep_last > 0 else []:
         shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+# tensors with fewer elements stay float32 in a half-precision export: the normalization statistics
+# (a 1e-3 relative error in an action mean is a millimetre at the tool) and other scales
+HALF_MIN_ELEMENTS = 1024
+
+
+def export_half(src, out) -> Path:
+    """A half-precision copy of checkpoint ``src`` (a run or step directory) in the new directory ``out``,
+    for sharing: floating tensors of at least HALF_MIN_ELEMENTS elements in float16, the rest as they are,
+    config.json (``checkpoint.precision``), no training state. ``load_policy`` reads it into float32."""
+    step_dir = resolve_checkpoint(src)
+    policy = load_policy(step_dir)
+    state = {k: v.half() if v.is_floating_point() and v.numel() >= HALF_MIN_ELEMENTS else v
+             for k, v in _state_dict(policy).items()}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".tmp-{out.name}-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    step = int(policy.config.get("checkpoint", {}).get("step", 0))
+    save_file(state, str(tmp / "model.safetensors"), metadata={"step": str(step), "policy": policy.config["policy"],
+                                                               "precision": "float16"})
+    config = {k: v for k, v in policy.config.items() if k != "checkpoint"}
+    config["checkpoint"] = {**policy.config.get("checkpoint", {}), "precision": "float16",
+                            "exported_from": str(step_dir.resolve())}
+    write_json_atomic(tmp / "config.json", config)
+    os.replace(tmp, out)
+    return out
 
 
 def has_checkpoint(run_dir) -> bool:
