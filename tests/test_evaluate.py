@@ -231,3 +231,15 @@ def test_action_fit_scores_a_perfect_and_a_motionless_policy(tmp_path, monkeypat
                     assert abs(d["mae"] - d["expert_mean_abs"]) < 1e-5
     with pytest.raises(VitacError, match="--split"):
         action_fit("stub", data, split="test")
+
+
+def test_a_shipped_checkpoint_evaluates_without_training(tmp_path):
+    """The committed half-precision Table 1 checkpoint (results/checkpoints/, README) runs one episode here."""
+    from pathlib import Path
+
+    from vitacbullet.evaluation.rollout import evaluate
+
+    shipped = Path(__file__).resolve().parent.parent / "results" / "checkpoints" / "whiteboard_erasing" / "vitacmotor"
+    r = evaluate(shipped, 1, tmp_path / "e", max_steps=15, progress=False)
+    assert r["policy"] == "vitacmotor" and r["task"] == "whiteboard_erasing"
+    assert r["per_episode"][0]["steps"] == 15 and r["per_episode"][0]["failure"] == "timeout"
