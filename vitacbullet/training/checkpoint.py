@@ -44,29 +44,35 @@ def _state_dict(policy) -> dict:
     return {k: v.detach().cpu().contiguous().clone() for k, v in policy.state_dict().items()}
 
 
-def save_checkpoint(run_dir, policy, step: int, train_state: dict | None = None, keep_last: int = 2) -> Path:
-    """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest.json`` to it."""
-    root = Path(run_dir) / "checkpoints"
-    root.mkdir(parents=True, exist_ok=True)
-    name = f"step_{step:08d}"
-    tmp = root / f".tmp-{name}-{os.getpid()}"
+def _write_dir(final: Path, state: dict, metadata: dict, config: dict, train_state: dict | None = None) -> None:
+    """Write a checkpoint directory (weights, config.json, optionally train_state.pt) complete under a
+    temporary name, then rename it to ``final`` (replacing an older one)."""
+    tmp = final.parent / f".tmp-{final.name}-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
-    save_file(_state_dict(policy), str(tmp / "model.safetensors"), metadata={"step": str(step),
-                                                                             "policy": policy.config["policy"]})
-    config = dict(policy.config)
-    config["checkpoint"] = {"step": step, "format_version": FORMAT_VERSION, "versions": versions()}
+    save_file(state, str(tmp / "model.safetensors"), metadata=metadata)
     write_json_atomic(tmp / "config.json", config)
     if train_state is not None:
         torch.save(train_state, tmp / "train_state.pt")
     for f in tmp.iterdir():  # data on disk before the rename makes it visible
         with open(f, "rb") as fh:
             os.fsync(fh.fileno())
-    final = root / name
     if final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
+
+
+def save_checkpoint(run_dir, policy, step: int, train_state: dict | None = None, keep_last: int = 2) -> Path:
+    """Write ``RUN/checkpoints/step_<step>/`` atomically and point ``latest.json`` to it."""
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    name = f"step_{step:08d}"
+    config = dict(policy.config)
+    config["checkpoint"] = {"step": step, "format_version": FORMAT_VERSION, "versions": versions()}
+    final = root / name
+    _write_dir(final, _state_dict(policy), {"step": str(step), "policy": policy.config["policy"]}, config,
+               train_state)
     write_json_atomic(root / "latest.json", {"step": step, "dir": name})
     steps = sorted(p for p in root.glob("step_*") if p.is_dir())
     for old in steps[:-keep_last] if keep_last > 0 else []:
@@ -89,17 +95,11 @@ def export_half(src, out) -> Path:
              for k, v in _state_dict(policy).items()}
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".tmp-{out.name}-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
     step = int(policy.config.get("checkpoint", {}).get("step", 0))
-    save_file(state, str(tmp / "model.safetensors"), metadata={"step": str(step), "policy": policy.config["policy"],
-                                                               "precision": "float16"})
     config = {k: v for k, v in policy.config.items() if k != "checkpoint"}
     config["checkpoint"] = {**policy.config.get("checkpoint", {}), "precision": "float16",
                             "exported_from": str(step_dir.resolve())}
-    write_json_atomic(tmp / "config.json", config)
-    os.replace(tmp, out)
+    _write_dir(out, state, {"step": str(step), "policy": policy.config["policy"], "precision": "float16"}, config)
     return out
 
 
