@@ -55,13 +55,11 @@ def run(quick: bool = False) -> dict:
         obs = td[:1].clone()
         for label, name, options in _variants():
             try:
-                cls = policy_class(name)
+                policy_class(name)
             except (ImportError, AttributeError):
                 skipped.append(label)
                 continue
-            torch.manual_seed(0)
-            policy = cls.from_dataset(name, "cpu", info, options)
-            policy.fit_stats(td)
+            policy = build_policy(name, td, info, options)
             agree[label] = loss_agreement(policy, td)
             twin = copy.deepcopy(policy)  # the plain path trains its own copy: both start from equal weights
             steps[label] = _train_step(policy, td)
@@ -107,12 +105,9 @@ def _breakdown_and_threads(td, info, reps: int) -> dict:
     for name in BREAKDOWN:
         if name not in policy_names():
             continue
-        torch.manual_seed(0)
-        policy = policy_class(name).from_dataset(name, "cpu", info, {})
-        policy.fit_stats(td)
+        policy = build_policy(name, td, info)
         hp = policy.config["train"]
-        sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
-                               torch.Generator().manual_seed(0))
+        sampler = batch_sampler(policy, td)
         opt = make_optimizer(policy.param_groups(), float(hp["lr"]), float(hp["weight_decay"]))
         policy.train()
         ms = {k: [] for k in ("sample", "forward", "backward", "clip", "optimizer")}
@@ -150,9 +145,7 @@ def _breakdown_and_threads(td, info, reps: int) -> dict:
 def loss_agreement(policy, td) -> dict:
     """The loss of one fixed batch on the fast and the plain paths, dropout off (eval mode) and the same
     seed for the CVAE / diffusion noise: they differ only by the uint8 resize's rounding."""
-    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(policy.config["train"]["batch_size"]),
-                           torch.Generator().manual_seed(0))
-    batch = sampler.sample()
+    batch = batch_sampler(policy, td).sample()
     policy.eval()
     losses = []
     for plain_paths in (False, True):
@@ -162,6 +155,20 @@ def loss_agreement(policy, td) -> dict:
         losses.append(float(sum(v for k, v in out.items() if k.startswith("loss_"))))
     return {"fast": round(losses[0], 6), "plain": round(losses[1], 6),
             "relative_difference": round(abs(losses[0] - losses[1]) / max(abs(losses[1]), 1e-12), 8)}
+
+
+def build_policy(name: str, td, info, options: dict | None = None):
+    """A ``cpu``-preset policy ``name`` for dataset ``td`` (its ``info``), built from seed 0 and fitted."""
+    torch.manual_seed(0)
+    policy = policy_class(name).from_dataset(name, "cpu", info, options or {})
+    policy.fit_stats(td)
+    return policy
+
+
+def batch_sampler(policy, td) -> ChunkSampler:
+    """The training loop's batches of ``td`` for ``policy``, from a generator seeded 0."""
+    return ChunkSampler(td, BatchSpec.from_config(policy.config), int(policy.config["train"]["batch_size"]),
+                        torch.Generator().manual_seed(0))
 
 
 def _time_ms(fn) -> float:
@@ -174,8 +181,7 @@ def _train_step(policy, td, plain_paths: bool = False):
     """One optimizer step of the training loop's kind (its optimizer, clipping and hook) on ``policy``;
     ``plain_paths``: everything, the optimizer included, on the paths algorithms/common/fast.py replaced."""
     hp = policy.config["train"]
-    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
-                           torch.Generator().manual_seed(0))
+    sampler = batch_sampler(policy, td)
     paths = plain if plain_paths else contextlib.nullcontext
     with paths():
         opt = make_optimizer(policy.param_groups(), float(hp["lr"]), float(hp["weight_decay"]))

@@ -19,20 +19,16 @@ import time
 
 import torch
 
-from vitacbullet.algorithms import policy_class
-from vitacbullet.data.dataset import BatchSpec, ChunkSampler, dataset_info, load_dataset
+from vitacbullet.benchmarks.policies import batch_sampler, build_policy
+from vitacbullet.data.dataset import dataset_info, load_dataset
 from vitacbullet.data.synthetic import write_synthetic_dataset
 
 
 def make_step(name, td, info, fused: bool, channels_last: bool = False, compiled: bool = False):
-    torch.manual_seed(0)
-    policy = policy_class(name).from_dataset(name, "cpu", info, {})
-    policy.fit_stats(td)
+    policy = build_policy(name, td, info)
     if channels_last:
         policy = policy.to(memory_format=torch.channels_last)
-    hp = policy.config["train"]
-    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
-                           torch.Generator().manual_seed(0))
+    sampler = batch_sampler(policy, td)
     opt = torch.optim.AdamW(policy.param_groups(), lr=1e-4, **(dict(fused=True) if fused else dict(foreach=True)))
     loss_fn = torch.compile(policy.loss) if compiled else policy.loss
 
@@ -52,12 +48,8 @@ def profile(name, td, info) -> None:
     from torch.profiler import ProfilerActivity
     from torch.profiler import profile as torch_profile
 
-    torch.manual_seed(0)
-    policy = policy_class(name).from_dataset(name, "cpu", info, {})
-    policy.fit_stats(td)
-    hp = policy.config["train"]
-    sampler = ChunkSampler(td, BatchSpec.from_config(policy.config), int(hp["batch_size"]),
-                           torch.Generator().manual_seed(0))
+    policy = build_policy(name, td, info)
+    sampler = batch_sampler(policy, td)
     opt = torch.optim.AdamW(policy.param_groups(), lr=1e-4, foreach=True)
     parts = {"sample": [], "forward": [], "backward": [], "optimizer": []}
 
