@@ -87,20 +87,14 @@ class RayPool:
         return False
 
 
-def _one_thread() -> None:
-    import cv2
-    import torch
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
-
-
 class ProcessPool(cf.ProcessPoolExecutor):
-    """``workers`` one-thread processes on this machine with ``RayPool``'s ``submit`` signature (the local
-    backend's ``--workers N``). Spawned, not forked: a fork of a process whose OpenMP threads have run can
-    hang in the child."""
+    """``workers`` processes on this machine with ``RayPool``'s ``submit`` signature (the local backend's
+    ``--workers N``); each unit sets itself to one thread, as its env does (``make_demo_env``,
+    ``make_eval_env``). Spawned, not forked: a fork of a process whose OpenMP threads have run can hang
+    in the child."""
 
     def __init__(self, workers: int):
-        super().__init__(max_workers=int(workers), mp_context=mp.get_context("spawn"), initializer=_one_thread)
+        super().__init__(max_workers=int(workers), mp_context=mp.get_context("spawn"))
 
     def submit(self, fn, *args, num_cpus: float = 1, num_gpus: float = 0) -> cf.Future:
         return super().submit(fn, *args)
