@@ -36,6 +36,11 @@ class Task:
     # the expert's own numeric settings, {name: (low, high)}, passed to ``expert(rng, **options)``
     # (``vitacbullet demos --expert-option NAME=VALUE``); none by default
     expert_options: dict = {}
+    # the scene's own numeric settings, {name: (low, high)}, for studies that move a randomization away from
+    # the task's default (``vitacbullet eval --scene-option NAME=VALUE``); the task reads the chosen ones
+    # from ``self.scene`` (VitacEnv sets it; unset = the default scene, byte for byte)
+    scene_options: dict = {}
+    scene: dict = {}
     # control steps the demos go on past success (VitacEnv's after_success), so a demo does not end
     # mid-motion at the instant the last stage is reached; evaluation still stops at success
     demo_after_success: int = 0

@@ -44,7 +44,7 @@ class WhiteboardErasing(Task):
     the erasing window is ~5 mm deep and a touch-blind press to the nominal height misses it on most boards.
 
     **Randomizations**:
-    - the board's height by ±HEIGHT_RANGE (8 mm) and its tilt about x and y by ±TILT_RANGE_DEG (2.5°);
+    - the board's height by ±HEIGHT_RANGE (8 mm; scene option ``board_height_mm``) and its tilt about x and y by ±TILT_RANGE_DEG (2.5°);
     - the eraser's position by ±15 mm and its yaw by ±0.25 rad;
     - variation "object": the eraser's colour and the ink's colour.
 
@@ -64,6 +64,9 @@ class WhiteboardErasing(Task):
     revision = 2
     demo_after_success = 10
     demo_action_noise = 0.004  # 20 / 20 at 4 mrad (docs/tasks.md, revision 2)
+    # the board-height spread (± mm) for the touch-dependence study (diagnostics.touch_dependence); unset:
+    # HEIGHT_RANGE. The same random draws at every spread, so only the height's scale changes
+    scene_options = {"board_height_mm": (0.0, 12.0)}
 
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
@@ -93,7 +96,8 @@ class WhiteboardErasing(Task):
     # ---- episode ---------------------------------------------------------------------------
     def initialize_episode(self, rng, variation: str) -> None:
         c = self.rig.c
-        self.dz = float(rng.uniform(-HEIGHT_RANGE, HEIGHT_RANGE))
+        spread = self.scene["board_height_mm"] / 1000 if "board_height_mm" in self.scene else HEIGHT_RANGE
+        self.dz = float(rng.uniform(-spread, spread))
         self.tilt = rng.uniform(-np.radians(TILT_RANGE_DEG), np.radians(TILT_RANGE_DEG), size=2)
         self.board_pos = np.array([*BOARD_XY, BOARD_HALF[2] + self.dz])
         self.board_quat = np.array(c.getQuaternionFromEuler([self.tilt[0], self.tilt[1], 0.0]))

@@ -185,6 +185,25 @@ def test_a_time_budget_sets_the_total_and_trains_as_that_many_steps(tiny_demos, 
         train("act", data, tmp_path / "both", preset="tiny", steps=5, budget_s=1.0, progress=False)
 
 
+def test_the_budget_probe_counts_this_threads_work_not_waiting_for_a_core(tiny_demos, tmp_path, monkeypatch):
+    """With one torch thread the probe times the step's CPU time: a step that also waits 0.1 s (as for a
+    core another job holds) is timed at its work alone, so the cell trains as many steps as on an idle
+    machine. A wall clock would time each step above 0.1 s."""
+    import time
+
+    plain = ACTPolicy.on_step_end
+
+    def waiting(self, step=None):
+        time.sleep(0.1)
+        return plain(self, step)
+
+    monkeypatch.setattr(ACTPolicy, "on_step_end", waiting)
+    torch.set_num_threads(1)
+    s = train("act", tiny_demos[0], tmp_path / "r", preset="tiny", budget_s=0.8, progress=False, stop_after=11)
+    assert s["budget"]["probe_clock"] == "thread"
+    assert 0 < s["budget"]["step_seconds"] < 0.1
+
+
 def test_a_half_precision_export_evaluates_close_to_the_original(saved, tmp_path):
     """Large tensors in float16, the normalization statistics exact, float32 after loading, close actions,
     a smaller file, no training state (it does not resume), and the CLI's one line."""

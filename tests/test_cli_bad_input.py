@@ -55,6 +55,7 @@ CASES = {
     "eval-max-steps-0": (EVAL + ["--max-steps", "0"], "--max-steps"),
     "eval-n-action-steps-0": (EVAL + ["--n-action-steps", "0"], "--n-action-steps"),
     "eval-ensemble-coeff-nan": (EVAL + ["--ensemble-coeff", "nan"], "--ensemble-coeff"),
+    "eval-scene-option-malformed": (EVAL + ["--scene-option", "board_height_mm"], "--scene-option 'board_height_mm': write NAME=VALUE"),
     "executor-check-episodes-0": (EXECUTOR_CHECK + ["--episodes", "0"], "--episodes"),
     "executor-check-max-steps-0": (EXECUTOR_CHECK + ["--episodes", "1", "--max-steps", "0"], "--max-steps"),
     "benchmark-episodes-0": (BENCHMARK + ["--episodes", "0"], "--episodes"),

@@ -72,3 +72,18 @@ def check_names(args) -> None:
     for attr, what, allowed in (("lighting", "lighting mode", LIGHTING_MODES), ("variation", "variation", VARIATIONS)):
         if getattr(args, attr, None) is not None:
             check_choice(what, getattr(args, attr), allowed)
+
+
+def name_values(items, flag: str, example: str) -> dict:
+    """``NAME=VALUE`` strings (``--expert-option``, ``--scene-option``) to {name: number}, before anything
+    is written; ``example`` goes into the error."""
+    opts = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            opts[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise VitacError(f"{flag} {item!r}: write NAME=VALUE with a number, e.g. {example}")
+    return opts

@@ -4,10 +4,9 @@ from __future__ import annotations
 import json
 
 from vitacbullet.backends import add_backend_arguments, check_backend
-from vitacbullet.commands import check_names, nonneg_int, output_dir, positive_int
+from vitacbullet.commands import check_names, name_values, nonneg_int, output_dir, positive_int
 from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_action_noise, check_expert_options
-from vitacbullet.errors import VitacError
 from vitacbullet.tasks import task_names
 
 HELP = "record expert demonstrations (torchrl collectors) into DIR/data + DIR/meta.json"
@@ -52,17 +51,7 @@ def env_kwargs_from(args) -> dict:
 
 
 def parse_expert_options(items) -> dict:
-    """``NAME=VALUE`` strings (``--expert-option``) to {name: number}, before anything is written."""
-    opts = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        try:
-            opts[name.strip()] = float(value)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip():
-            raise VitacError(f"--expert-option {item!r}: write NAME=VALUE with a number, e.g. off_fit_share=0.5")
-    return opts
+    return name_values(items, "--expert-option", "off_fit_share=0.5")
 
 
 def run(args) -> int:

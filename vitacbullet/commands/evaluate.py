@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from vitacbullet.commands import check_names, finite_float, input_path, nonneg_int, output_dir, positive_int
+from vitacbullet.commands import check_names, finite_float, input_path, name_values, nonneg_int, output_dir, positive_int
 from vitacbullet.backends import add_backend_arguments
 from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.training.devices import add_device_argument
@@ -18,6 +18,9 @@ def add_arguments(p):
     p.add_argument("--out", required=True, type=output_dir("an evaluation"))
     p.add_argument("--lighting", default="none", help="none | uniform | nonuniform | temporal")
     p.add_argument("--variation", default="none", help="none | object")
+    p.add_argument("--scene-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="a setting of the task's scene (repeatable; docs/tasks.md: e.g. board_height_mm=4 on "
+                        "whiteboard_erasing, the board-height spread in ± mm)")
     p.add_argument("--video", type=nonneg_int, default=0, metavar="K", help="write MP4s of the first K episodes")
     p.add_argument("--workers", type=positive_int, default=1,
                    help="episodes run at once, each in its own one-env process (1: in this process)")
@@ -48,7 +51,8 @@ def run(args) -> int:
                  progress=not args.no_progress, max_steps=args.max_steps, task=args.task,
                  executor=args.executor, n_action_steps=args.n_action_steps, ensemble_coeff=args.ensemble_coeff,
                  ensemble_scale=args.ensemble_scale,
-                 device=args.device, backend=args.backend, address=args.address)
+                 device=args.device, backend=args.backend, address=args.address,
+                 scene=name_values(args.scene_option, "--scene-option", "board_height_mm=4"))
     print((args.out / "results.md").read_text())
     print(json.dumps({k: v["success"] for k, v in s["stages"].items()}))
     print(f"wrote {args.out / 'results.json'}" + (f" and {len(s['videos'])} video(s) in {args.out / 'videos'}"

@@ -34,17 +34,27 @@ def check_action_noise(action_noise) -> float:
 def check_expert_options(task: str, options) -> dict:
     """A task's own expert settings (``vitacbullet demos --expert-option NAME=VALUE``): each must be one
     of the task's ``expert_options`` and a number in its range, else a clear error."""
-    options, known = dict(options or {}), task_class(task).expert_options
+    return _check_options(task, options, task_class(task).expert_options, "expert", "expert option")
+
+
+def check_scene_options(task: str, options) -> dict:
+    """A task's own scene settings (``vitacbullet eval --scene-option NAME=VALUE``), checked like the
+    expert's options against the task's ``scene_options``."""
+    return _check_options(task, options, task_class(task).scene_options, "scene", "scene option")
+
+
+def _check_options(task: str, options, known: dict, owner: str, what: str) -> dict:
+    options = dict(options or {})
     for name, value in options.items():
         if name not in known:
-            raise VitacError(f"{task}'s expert has no option {name!r}; "
+            raise VitacError(f"{task}'s {owner} has no option {name!r}; "
                              + (f"choose from {', '.join(known)}" if known else "it takes none"))
         lo, hi = known[name]
         whole = isinstance(lo, int) and isinstance(hi, int)  # a switch or a count
         if (isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi
                 or (whole and value != int(value))):
             kind = "an integer" if whole else "a number"
-            raise VitacError(f"expert option {name} must be {kind} in [{lo}, {hi}], got {value!r}")
+            raise VitacError(f"{what} {name} must be {kind} in [{lo}, {hi}], got {value!r}")
     return {k: float(v) for k, v in options.items()}
 
 
@@ -55,7 +65,7 @@ class VitacEnv(gym.Env):
                  camera_hw=CAMERA_HW, tactile_hw=TACTILE_HW, control_hz: float = 20.0, physics_hz: float = 240.0,
                  max_steps: int | None = None, sensor: str | None = None, expert: bool | str = False,
                  render_mode: str | None = "rgb_array", action_noise: float = 0.0,
-                 expert_options: dict | None = None, after_success: int = 0):
+                 expert_options: dict | None = None, after_success: int = 0, scene_options: dict | None = None):
         check_choice("lighting mode", lighting, LIGHTING_MODES)
         check_choice("variation", variation, VARIATIONS)
         if sensor is not None:
@@ -68,6 +78,8 @@ class VitacEnv(gym.Env):
         if expert == "blind" and "blind" not in inspect.signature(self.task.expert).parameters:
             raise VitacError(f"{task} has no touch-blind expert (its expert() takes no 'blind'); drop 'blind'")
         self.expert_options = check_expert_options(task, expert_options)
+        self.scene_options = check_scene_options(task, scene_options)
+        self.task.scene = dict(self.scene_options)
         self.lighting_mode, self.variation, self.expert_on = lighting, variation, expert
         self.render_mode = render_mode
         self.action_noise = check_action_noise(action_noise)

@@ -124,8 +124,9 @@ def no_foresight_chunk(a: torch.Tensor, a_prev: torch.Tensor, k: int, model: str
     return a + steps * (a - a_prev)
 
 
-def _episode(env, seed: int, executor, spec, model, observe) -> dict:
-    """One episode of the expert, directly (``executor`` None) or through ``executor``."""
+def expert_episode(env, seed: int, executor=None, spec=None, model=None, observe=None) -> dict:
+    """One episode of the expert of ``env`` (a VitacEnv with an expert), directly (``executor`` None) or
+    through ``executor`` with ``spec``'s chunk size and chunk model ``model``."""
     _, info = env.reset(seed=seed)
     if executor is not None:
         executor.reset()
@@ -206,7 +207,7 @@ def executor_check(task: str, episodes: int, executors, chunk_models=CHUNK_MODEL
             executor = None if spec is None else spec.make()  # one per entry, reset per episode as in eval
             for k, s in enumerate(seeds):
                 obs = None if observe is None else (lambda a, x, k=k: observe(key, k, a, x))
-                records.append({"episode": k, **_episode(env, s, executor, spec, model, obs)})
+                records.append({"episode": k, **expert_episode(env, s, executor, spec, model, obs)})
                 bar.update(1)
             return records, round(time.time() - t0, 1)
 

@@ -22,6 +22,7 @@ from tqdm import tqdm
 from vitacbullet.algorithms.common.executor import ENSEMBLE_COEFF
 from vitacbullet.backends import check_backend, pool_for, run_all
 from vitacbullet.envs import make_env
+from vitacbullet.envs.base import check_scene_options
 from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.evaluation.frames import compose_frame
@@ -82,8 +83,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
              max_steps: int | None = None, task: str | None = None, executor: str | None = None,
              n_action_steps: int | None = None, position: int | None = None, observe=None,
              ensemble_coeff: float | None = None, ensemble_scale: float | None = None, device: str = "cpu",
-             backend: str = "local",
-             address: str | None = None) -> dict:
+             backend: str = "local", address: str | None = None, scene: dict | None = None) -> dict:
     """Evaluate ``checkpoint`` on ``episodes`` fixed-seed episodes into ``out`` (module docstring).
 
     ``observe(k, row)``: called at every step with episode k's row: the observation and the ``action``
@@ -96,6 +96,9 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
 
     ``device``: where the policy runs (the env stays on the CPU); outcomes on a GPU can differ from the
     CPU's, because contact amplifies the last bits of a float, so compare runs on one device.
+
+    ``scene``: the task's scene options ({name: number}, ``Task.scene_options``; e.g. the whiteboard's
+    ``board_height_mm``), recorded in settings.json and results.json; None: the task's own scene.
     """
     check_choice("lighting mode", lighting, LIGHTING_MODES)
     check_choice("variation", variation, VARIATIONS)
@@ -114,6 +117,7 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     if task is None:
         raise VitacError(f"checkpoint {checkpoint} does not record its task; pass --task")
     tcls = task_class(task)
+    scene = check_scene_options(task, scene)
     check_task_revision(task, cfg.get("data", {}).get("task_revision", 1), f"checkpoint {checkpoint}",
                         "train it again on demos of this version")
     check_sensor_revision(cfg.get("data", {}).get("sensor_revision"), f"checkpoint {checkpoint}",
@@ -122,13 +126,15 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     settings = {"checkpoint": str(Path(checkpoint).resolve()), "task": task, "lighting": lighting,
                 "variation": variation, "seed": seed, "policy": cfg["policy"], "episodes": episodes,
                 "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"),
-                **_ensemble_setting(cfg), **({"device": str(policy.device)} if policy.device.type != "cpu" else {})}
+                **_ensemble_setting(cfg), **({"device": str(policy.device)} if policy.device.type != "cpu" else {}),
+                **({"scene_options": scene} if scene else {})}  # only when set: older settings still resume
     ep_dir = out / "episodes"
     if ep_dir.exists() and any(ep_dir.iterdir()) and not resume:
         raise VitacError(f"{out} already holds evaluation episodes; pass --resume or choose a new --out")
     if resume and (out / "settings.json").exists():
         old = read_json(out / "settings.json", "evaluation settings")
-        if {k: old.get(k) for k in settings if k != "episodes"} != {k: v for k, v in settings.items() if k != "episodes"}:
+        keys = (set(old) | set(settings)) - {"episodes"}  # a key only one side has (scene_options) differs too
+        if {k: old.get(k) for k in keys} != {k: settings.get(k) for k in keys}:
             raise VitacError(f"--resume: {out / 'settings.json'} describes another evaluation ({old}); "
                              "use the same arguments or a new --out")
     ep_dir.mkdir(parents=True, exist_ok=True)
@@ -142,11 +148,11 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     # a trace watches every step here, so its workers stay envs of this process (ParallelEnv)
     pool = None
     if observe is None and (backend == "ray" or workers > 1) and len(done) < episodes:
-        check_layout(policy, task, lighting, variation, max_steps)
+        check_layout(policy, task, lighting, variation, max_steps, scene)
         pool = pool_for(backend, workers, address)
     if pool is not None:
         jobs = [(str(checkpoint), str(policy.device), execution, task, EVAL_BASE + int(seed), str(out), k, lighting,
-                 variation, video, max_steps) for k in range(episodes) if k not in done]
+                 variation, video, max_steps, scene) for k in range(episodes) if k not in done]
         bar = tqdm(total=len(jobs), desc=f"eval {cfg['policy']} ({workers} workers)", unit="ep",
                    disable=not progress, position=position)
 
@@ -162,10 +168,11 @@ def evaluate(checkpoint, episodes: int, out, lighting: str = "none", variation: 
     else:
         results = evaluate_policy(policy, task, episodes, EVAL_BASE + int(seed), out, done=done, lighting=lighting,
                                   variation=variation, video=video, workers=workers, max_steps=max_steps,
-                                  progress=progress, position=position, observe=observe)
+                                  progress=progress, position=position, observe=observe, scene=scene)
     summary = {"task": task, "task_revision": tcls.revision, "policy": cfg["policy"], "options": cfg.get("options", {}),
                "executor": cfg.get("executor"), "n_action_steps": cfg.get("n_action_steps"), **_ensemble_setting(cfg),
-               "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "seed": seed,
+               "checkpoint": str(checkpoint), "lighting": lighting, "variation": variation, "scene_options": scene,
+               "seed": seed,
                "episodes": len(results), "stages": summarize(results, tcls.stages),
                "failures": failure_counts(results), "per_episode": results,
                "seeds": [episode_seed(EVAL_BASE + int(seed), k) for k in range(episodes)],
@@ -185,33 +192,34 @@ def _load(checkpoint, device: str, execution: tuple):
 
 
 def eval_episode(checkpoint: str, device: str, execution: tuple, task: str, base: int, out: str, k: int,
-                 lighting: str, variation: str, video: int, max_steps: int | None) -> dict:
+                 lighting: str, variation: str, video: int, max_steps: int | None, scene: dict | None = None) -> dict:
     """Episode ``k`` alone, written into ``out`` as ``evaluate`` writes it (a Ray task of ``eval --backend
     ray``); its record."""
     torch.set_num_threads(1)
     policy = _load(checkpoint, device, execution)
     return evaluate_policy(policy, task, k + 1, base, Path(out), lighting=lighting, variation=variation,
-                           video=video, max_steps=max_steps, progress=False, todo=[k])[0]
+                           video=video, max_steps=max_steps, progress=False, todo=[k], scene=scene)[0]
 
 
 def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done: dict | None = None,
                     lighting: str = "none", variation: str = "none", video: int = 0, workers: int = 1,
                     max_steps: int | None = None, progress: bool = True, position: int | None = None,
-                    observe=None, todo: list | None = None) -> list:
+                    observe=None, todo: list | None = None, scene: dict | None = None) -> list:
     """Roll an in-memory ``policy`` out on episodes 0..episodes-1 of ``task``, episode k from
     ``episode_seed(base, k)``, in the env layout of its data (``env_kwargs_for``); returns their records.
 
     ``done``: records already finished (episode -> record, filled in place; those are not run again).
     ``out``: each record is written to ``out/episodes/0007.json`` as it ends, and the first ``video``
     episodes to ``out/videos``; None keeps the records in memory only (evaluation during training).
-    ``todo``: run only these episodes (default: every one not in ``done``).
+    ``todo``: run only these episodes (default: every one not in ``done``). ``scene``: the task's scene
+    options (``evaluate``).
     """
     tcls = task_class(task)
     done = {} if done is None else done
     video = video if out is not None else 0
     cfg = policy.config
     todo = [k for k in range(episodes) if k not in done] if todo is None else sorted(todo)
-    env_kwargs, flows = _env_layout(cfg, lighting, variation, max_steps)
+    env_kwargs, flows = _env_layout(cfg, lighting, variation, max_steps, scene)
     names = failure_names(tcls)
     videos = {}
     if todo:
@@ -229,18 +237,21 @@ def evaluate_policy(policy, task: str, episodes: int, base: int, out=None, done:
     return [done[k] for k in sorted(done) if k < episodes]
 
 
-def _env_layout(cfg: dict, lighting: str, variation: str, max_steps: int | None) -> tuple:
+def _env_layout(cfg: dict, lighting: str, variation: str, max_steps: int | None, scene: dict | None = None) -> tuple:
     """(make_env keyword arguments, whether flows are needed) of an evaluation of a checkpoint ``cfg``."""
     env_kwargs = dict(env_kwargs_for(cfg), lighting=lighting, variation=variation)
     if max_steps:
         env_kwargs["max_steps"] = max_steps
+    if scene:
+        env_kwargs["scene_options"] = dict(scene)
     return env_kwargs, any(k.startswith("flow/") for k in cfg["obs_keys"])
 
 
-def check_layout(policy, task: str, lighting: str, variation: str, max_steps: int | None) -> None:
+def check_layout(policy, task: str, lighting: str, variation: str, max_steps: int | None,
+                 scene: dict | None = None) -> None:
     """The layout error of ``check_obs_keys`` here, before any worker starts (a one-line error, not one per
     worker)."""
-    env_kwargs, flows = _env_layout(policy.config, lighting, variation, max_steps)
+    env_kwargs, flows = _env_layout(policy.config, lighting, variation, max_steps, scene)
     env = make_eval_env(task, {"seed": 0, "first": 0, "stride": 1, "skip": []}, env_kwargs, flows)
     try:
         policy.check_obs_keys(env.observation_spec)

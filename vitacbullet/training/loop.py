@@ -49,6 +49,15 @@ from vitacbullet.training.distributed import Group
 BUDGET_PROBE = (5, 30)
 
 
+def probe_clock(device) -> tuple:
+    """(name, clock) the budget probe times steps with. On the CPU with one torch thread every step runs on
+    this thread, so its CPU time is the step's cost whatever else the machine runs (a wall clock beside
+    another job measured 1.5-25x slower steps, and the cell trained that much less); elsewhere the wall."""
+    if str(device) == "cpu" and torch.get_num_threads() == 1:
+        return "thread", time.thread_time
+    return "wall", time.perf_counter
+
+
 def cosine_with_warmup(warmup: int, total: int, floor: float = 0.0):
     def f(step: int) -> float:
         if step < warmup:
@@ -89,8 +98,8 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
     """Train ``policy`` on dataset ``data`` into run directory ``out``; returns a summary dict.
 
     ``budget_s`` (a new run without ``steps``): train for about this many seconds of optimizer steps. The
-    loop times steps ``BUDGET_PROBE`` of the run itself, inside the learning-rate warm-up (whose schedule
-    does not depend on the total), then sets the total to ``budget_s / step_seconds``, rounded to 10. So the
+    loop times steps ``BUDGET_PROBE`` of the run itself (``probe_clock``), inside the learning-rate warm-up (whose
+    schedule does not depend on the total), then sets the total to ``budget_s / step_seconds``, rounded to 10. So the
     weights equal those of a ``steps=<that total>`` run, and the total and the measured step time are kept
     in the config (``train.budget``) and the summary; a resumed run keeps its total.
 
@@ -234,14 +243,16 @@ def train(policy: str, data, out, preset: str = "cpu", steps: int | None = None,
         model.on_step_end(step + 1)
         done = step + 1
         if probe is not None and done == probe[0]:
-            t_probe = time.perf_counter()
+            clock_name, clock = probe_clock(device)
+            t_probe = clock()
         if probe is not None and done == probe[1]:
-            per_step = group.max((time.perf_counter() - t_probe) / (probe[1] - probe[0]))  # one total for all ranks
+            per_step = group.max((clock() - t_probe) / (probe[1] - probe[0]))  # one total for all ranks
             total = max(probe[1], int(round(budget_s / per_step / 10.0)) * 10)
             end = total if stop_after is None else min(total, int(stop_after))
             sched.lr_lambdas[0] = cosine_with_warmup(int(hp["warmup_steps"]), total)
             model.config["train"].update(steps=total, budget={"seconds": float(budget_s), "step_seconds":
-                                                              round(per_step, 4), "probe_steps": list(probe)})
+                                                              round(per_step, 4), "probe_steps": list(probe),
+                                                              "probe_clock": clock_name})
             bar.total = end
             bar.refresh()
             probe = None
