@@ -51,18 +51,18 @@ def test_eval_records_its_scene_and_refuses_another_on_resume(tiny_checkpoint, t
 
 
 def test_touch_dependence_study_runs_every_agent_and_resumes(tiny_checkpoint, tmp_path):
-    kw = dict(values=(0, 8), episodes=1, checkpoints={"ACT": tiny_checkpoint}, max_steps=4, progress=False)
+    kw = dict(values=(0, 8), episodes=1, checkpoints={"ACT*": tiny_checkpoint}, max_steps=4, progress=False)
     r = touch_dependence(tmp_path, **kw)
     got = {(e["agent"], e["value"]) for e in r["entries"]}
-    assert got == {(a, v) for a in ("expert", "touch-blind expert", "ACT") for v in (0.0, 8.0)}
-    act = json.loads((tmp_path / "ACT" / "board_height_mm=0" / "results.json").read_text())
+    assert got == {(a, v) for a in ("expert", "touch-blind expert", "ACT*") for v in (0.0, 8.0)}
+    act = json.loads((tmp_path / "ACT_" / "board_height_mm=0" / "results.json").read_text())
     assert act["scene_options"] == {"board_height_mm": 0.0} and act["seeds"] == r["seeds"]
     assert (tmp_path / "touch_dependence.png").stat().st_size > 5000
     md = (tmp_path / "touch_dependence.md").read_text()
     assert "| touch-blind expert |" in md and "board_height_mm = 8" in md
     with pytest.raises(VitacError, match="--resume"):
         touch_dependence(tmp_path, **kw)
-    ep = tmp_path / "ACT" / "board_height_mm=8" / "episodes" / "0000.json"
+    ep = tmp_path / "ACT_" / "board_height_mm=8" / "episodes" / "0000.json"
     before = ep.stat().st_mtime_ns
     again = touch_dependence(tmp_path, resume=True, **kw)
     assert len(again["entries"]) == 6 and ep.stat().st_mtime_ns == before  # nothing ran again

@@ -14,11 +14,13 @@ one with touch that does not, is touch taking over where vision stops.
 Writes ``DIR/touch_dependence.json`` (every entry: agent, value, per-stage successes with Wilson
 intervals, failures; rewritten as each entry finishes, so ``--resume`` keeps them),
 ``touch_dependence.md`` and ``touch_dependence.png``. Each checkpoint's evaluations are ordinary
-``vitacbullet eval`` folders, ``DIR/<LABEL>/<option>=<value>`` (``--resume`` keeps their episodes).
+``vitacbullet eval`` folders, ``DIR/<label>/<option>=<value>`` (the label with every character but
+letters, digits, ``-`` and ``_`` as ``_``; ``--resume`` keeps their episodes).
 """
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 from tqdm import tqdm
@@ -46,8 +48,8 @@ def touch_dependence(out, task: str = "whiteboard_erasing", option: str = "board
         raise VitacError(f"--episodes must be at least 1, got {episodes}")
     checkpoints = dict(checkpoints or {})
     for label in checkpoints:
-        if not label or label in EXPERTS or "/" in label:
-            raise VitacError(f"--checkpoint label {label!r}: choose a name other than {', '.join(EXPERTS)}, without '/'")
+        if not label.strip() or label in EXPERTS:
+            raise VitacError(f"--checkpoint label {label!r}: choose a name other than {', '.join(EXPERTS)}")
     out = Path(out)
     seeds = [episode_seed(EVAL_BASE + int(seed), k) for k in range(int(episodes))]
     head = {"task": task, "task_revision": tcls.revision, "option": option, "episodes": int(episodes),
@@ -82,7 +84,7 @@ def touch_dependence(out, task: str = "whiteboard_erasing", option: str = "board
             for v in values:
                 if (label, v) in done:
                     continue
-                d = out / label / f"{option}={v:g}"
+                d = out / re.sub(r"[^A-Za-z0-9_-]", "_", label) / f"{option}={v:g}"
                 r = evaluate(run, int(episodes), d, seed=int(seed), workers=int(workers), resume=True,
                              progress=progress, task=task, scene={option: v}, max_steps=max_steps)
                 _add(result, path, label, v, r["per_episode"], tcls, str(d))
