@@ -16,6 +16,10 @@ def test_plan_covers_the_paper_tables():
                                             "pencil_sharpening"}
     assert len(p["table1"]) == 4 * 6 and len(p["table2"]) == 2 * 4 and len(p["table3"]) == 6
     assert len(p["table4"]) == 2 * 3 and len(p["robustness"]) == 2 * 2 * 5
+    # the claim's rows: ViTacMotor, TactileACT, ACT* on whiteboard and tube, 50 episodes, two training seeds
+    assert sorted({(c.task, c.method, c.seed, c.episodes) for c in p["table1_long"]}) == sorted(
+        (t, m, s, 50) for t in ("whiteboard_erasing", "tube_collection") for m in ("act", "tactile_act", "vitacmotor")
+        for s in (0, 1))
     with pytest.raises(VitacError, match="unknown method"):
         plan(methods=["gpt"])
 
@@ -77,6 +81,38 @@ def test_tiny_benchmark_runs_and_resumes(tmp_path, monkeypatch):
     old = Benchmark(tmp_path, resume=True, **kw).run(report_only=True)
     assert old["table1"][0]["recipe_revision"] == 1
     assert "Recipe revision of these cells: 1" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_long_rows_train_a_second_seed_reuse_table1s_episodes_and_pair_every_row(tmp_path, monkeypatch):
+    """Table 1's long rows: a second training seed on the same demos, each training evaluated on more
+    episodes whose first ones are Table 1's cell's own (copied, and equal to what a fresh run gives), and
+    the paired comparisons of ViTacMotor against each row, seed by seed."""
+    from vitacbullet.benchmark.tables import TABLES
+    from vitacbullet.training.checkpoint import load_weights, resolve_checkpoint
+
+    monkeypatch.setitem(TABLES["table1_long"], "episodes", 3)
+    kw = dict(preset="tiny", episodes=2, tasks=["whiteboard_erasing"], methods=["act", "vitacmotor"], demo_episodes=1,
+              tables=["table1", "table1_long"], steps=2, max_steps=3, progress=False)
+    rep = Benchmark(tmp_path, **kw).run()
+    runs = tmp_path / "runs" / "whiteboard_erasing"
+    assert sorted(p.name for p in runs.iterdir()) == ["act", "act-seed1", "vitacmotor", "vitacmotor-seed1"]
+    a, b = load_weights(resolve_checkpoint(runs / "act")), load_weights(resolve_checkpoint(runs / "act-seed1"))
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # another training, not a copy
+    evals = tmp_path / "evals" / "whiteboard_erasing"
+    short, long = evals / "act" / "none-none", evals / "act" / "none-none-3ep"
+    for k in (0, 1):
+        assert (long / "episodes" / f"{k:04d}.json").read_bytes() == (short / "episodes" / f"{k:04d}.json").read_bytes()
+    fresh = bm.evaluate(runs / "act", 3, tmp_path / "fresh", max_steps=3, progress=False)
+    assert json.loads((long / "results.json").read_text())["per_episode"] == fresh["per_episode"]
+    assert {(r["method"], r["train_seed"], r["episodes"]) for r in rep["table1_long"]} == {
+        (m, s, 3) for m in ("act", "vitacmotor") for s in (0, 1)}
+    assert {(e["table"], e["a"], e["b"]) for e in rep["paired"]} == {
+        ("table1", "ViTacMotor", "ACT*"), ("table1_long", "ViTacMotor, training seed 0", "ACT*, training seed 0"),
+        ("table1_long", "ViTacMotor, training seed 1", "ACT*, training seed 1")}
+    assert all("erased_fraction" in e and e["episodes"] in (2, 3) for e in rep["paired"])
+    md = (tmp_path / "benchmark.md").read_text()
+    assert "Paired comparisons" in md and "Whole task by training seed: ACT*" in md
+    assert "whiteboard_erasing/act-seed1" in rep["trainings"]
 
 
 def test_cumulative_cells_get_their_own_flow_demos(tmp_path):

@@ -142,13 +142,14 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
     """A constant per-episode shift gives exactly that difference and interval; episode order in the
     files does not matter; evaluations on other seeds are refused; the CLI prints the difference."""
     from vitacbullet.cli import main
-    from vitacbullet.evaluation.results import compare_evals
+    from vitacbullet.evaluation.results import compare_evals, compare_stages
     from vitacbullet.evaluation.stats import paired_bootstrap
 
     base = [0.1, 0.5, 0.0, 0.9, 0.3]
 
     def write(name, values, seeds):
-        eps = [{"episode": k, "final": {"erased_fraction": v}} for k, v in enumerate(values)][::-1]
+        eps = [{"episode": k, "final": {"erased_fraction": v}, "stages": {"first_erase": v > 0.2, "whole_task": v > 0.6}}
+               for k, v in enumerate(values)][::-1]
         (tmp_path / name).mkdir()
         (tmp_path / name / "results.json").write_text(json.dumps({"task": "whiteboard_erasing", "per_episode": eps,
                                                                      "seeds": seeds}))
@@ -168,6 +169,18 @@ def test_paired_comparison_of_two_evaluations(tmp_path):
     with pytest.raises(VitacError, match="is not an evaluation results.json"):
         compare_evals(a, tmp_path / "bench.json", "erased_fraction")
     assert main(["compare", str(a), str(b)]) == 0
+    # whole task: a completes episodes 1 (0.75) and 3 (1.15), b only 3 (0.9): one discordant pair
+    st = compare_stages(a, b)
+    assert (st["a_only"], st["b_only"], st["episodes"]) == (1, 0, 5) and st["sign_test_p"] == 1.0
+    assert st["stages_reached"]["mean_a"] == pytest.approx(7 / 5) and st["stages_reached"]["mean_b"] == pytest.approx(4 / 5)
+
+
+def test_sign_test_known_values():
+    from vitacbullet.evaluation.stats import sign_test
+
+    assert sign_test(12, 0) == pytest.approx(2 / 4096)  # every discordant pair one way
+    assert sign_test(7, 2) == sign_test(2, 7) == pytest.approx(2 * (1 + 9 + 36) / 512)
+    assert sign_test(3, 3) == 1.0 and sign_test(0, 0) == 1.0
 
 
 def test_demos_and_checkpoints_of_an_older_task_revision_are_refused(tiny_demos, tiny_checkpoint, tmp_path, monkeypatch):

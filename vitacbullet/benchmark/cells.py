@@ -1,7 +1,9 @@
 """The paper's tables from our own runs: demos -> training of every method -> evaluation, cell by cell.
 
 A *cell* is one unit of work with its own output folder: ``demos/<task>``, ``runs/<task>/<method>``,
-``evals/<task>/<method>/<lighting>-<variation>``. A finished cell leaves ``cell.json`` (with its wall
+``evals/<task>/<method>/<lighting>-<variation>``; a second training seed (Table 1's long rows) is
+``runs/<task>/<method>-seed1`` and its evaluations ``evals/<task>/<method>-seed1/...``, and an evaluation
+on another episode count than the benchmark's ends in ``-<N>ep``. A finished cell leaves ``cell.json`` (with its wall
 time); ``--resume`` skips finished cells and resumes unfinished ones through their own ``--resume``
 (demos, training and evaluation each keep their finished work), so a killed benchmark loses at most
 the work in flight. Tables are rebuilt from the cell files at the end of every run.
@@ -18,6 +20,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -30,6 +33,7 @@ from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_expert_options
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.evaluation.during_training import TrainEval
+from vitacbullet.evaluation.results import compare_evals, compare_stages
 from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import check_task_revision, task_class
@@ -169,16 +173,20 @@ class Benchmark:
         """The demos ``method`` trains on: the flows copy for the cumulative representation."""
         return self.demos(task, flows=METHODS[method][1].get("tactile_repr") == "cumulative")
 
-    def train_dir(self, task: str, method: str) -> Path:
-        return self.out / "runs" / task / method
+    def train_dir(self, task: str, method: str, seed: int = 0) -> Path:
+        return self.out / "runs" / task / (f"{method}-seed{seed}" if seed else method)
 
-    def eval_dir(self, task: str, method: str, lighting: str, variation: str) -> Path:
-        return self.out / "evals" / task / method / f"{lighting}-{variation}"
+    def eval_dir(self, task: str, method: str, lighting: str, variation: str, seed: int = 0,
+                 episodes: int | None = None) -> Path:
+        name = f"{lighting}-{variation}" + (f"-{episodes}ep" if episodes else "")
+        return self.out / "evals" / task / (f"{method}-seed{seed}" if seed else method) / name
 
-    def train(self, task: str, method: str) -> Path:
+    def train(self, task: str, method: str, seed: int = 0) -> Path:
+        """The training cell of ``method`` on ``task`` with the benchmark's seed plus ``seed`` (the same demos
+        and evaluation episodes for every training seed, so its evaluations pair with the others')."""
         policy, options = METHODS[method]
         data = self.demos_for(task, method)
-        path = self.train_dir(task, method)
+        path = self.train_dir(task, method, seed)
 
         def run(p):
             torch.set_num_threads(self.threads)
@@ -186,7 +194,7 @@ class Benchmark:
                                                                    max_steps=self.max_steps)
             # a resumed training keeps the total its budget set (train ignores budget_s then)
             s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
-                      options=dict(options), seed=self.seed, progress=self.progress, position=self.position,
+                      options=dict(options), seed=self.seed + seed, progress=self.progress, position=self.position,
                       budget_s=self.budget_s, evaluator=evaluator, device=self.device)
             keep = ("steps_done", "val", "budget", "best_step", "best_success")
             return {**{k: s[k] for k in keep if k in s}, "threads": self.threads}
@@ -194,21 +202,35 @@ class Benchmark:
         self._cell(path, run, task)
         return path
 
-    def evaluate(self, task, method, lighting, variation) -> dict:
-        ckpt = self.train(task, method)
-        path = self.eval_dir(task, method, lighting, variation)
+    def evaluate(self, task, method, lighting, variation, seed: int = 0, episodes: int | None = None) -> dict:
+        ckpt = self.train(task, method, seed)
+        path = self.eval_dir(task, method, lighting, variation, seed, episodes)
 
         if self.select is not None:
             ckpt = ckpt / "best"  # the training cell's best checkpoint by rollouts (train_eval.json)
 
         def run(p):
-            r = evaluate(ckpt, self.episodes, p, lighting=lighting, variation=variation, video=2,
+            if episodes:
+                self._reuse_episodes(self.eval_dir(task, method, lighting, variation, seed), p, episodes)
+            r = evaluate(ckpt, episodes or self.episodes, p, lighting=lighting, variation=variation, video=2,
                          workers=max(1, self.workers // self.jobs), seed=self.seed, resume=True,
                          progress=self.progress, max_steps=self.max_steps, position=self.position,
                          device=self.device)
             return {"stages": r["stages"], "failures": r["failures"], "episodes": r["episodes"]}
 
         return self._cell(path, run, task)
+
+    @staticmethod
+    def _reuse_episodes(cell: Path, path: Path, episodes: int) -> None:
+        """A longer evaluation starts from the episodes a finished cell of the same checkpoint already ran:
+        episode k's seed does not depend on the count and an evaluation is deterministic per episode
+        (tests/test_evaluate.py), so they are the episodes it would run; copied, not moved."""
+        if not (cell / "cell.json").exists() or (path / "episodes").exists():
+            return
+        (path / "episodes").mkdir(parents=True)
+        for f in sorted((cell / "episodes").glob("*.json")):
+            if int(f.stem) < episodes:
+                shutil.copy2(f, path / "episodes" / f.name)
 
     # ---------------------------------------------------------------- the whole run
     def run(self, report_only: bool = False) -> dict:
@@ -248,8 +270,8 @@ class Benchmark:
         """Training and evaluation cells, ``jobs`` at a time, each in a fresh (spawned) process or Ray
         task; an evaluation starts once its training cell is finished. A job's error stops the run
         (the running jobs finish their cells first)."""
-        for task, method, *_ in cells:  # all demos first, here, with every worker
-            self.demos_for(task, method)
+        for cell in cells:  # all demos first, here, with every worker
+            self.demos_for(cell.task, cell.method)
         pending = [c for c in cells if not (self.eval_dir(*c) / "cell.json").exists()]
         running = {}  # future -> (kind, key, progress-bar line)
         with self._pool() as pool:
@@ -259,10 +281,10 @@ class Benchmark:
                     for cell in list(pending):
                         if len(running) >= self.jobs:
                             break
-                        if ("train", cell[:2]) in busy:
+                        if ("train", cell.training) in busy:
                             continue  # that training is running: its evaluations wait for it
-                        trained = (self.train_dir(*cell[:2]) / "cell.json").exists()
-                        job = ("eval", cell) if trained else ("train", cell[:2])
+                        trained = (self.train_dir(*cell.training) / "cell.json").exists()
+                        job = ("eval", cell) if trained else ("train", cell.training)
                         if job[0] == "eval":
                             pending.remove(cell)
                         line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
@@ -285,27 +307,34 @@ class Benchmark:
         for name, cells in self.cells.items():
             rows = []
             labels = {m: lab for lab, m in TABLES[name]["rows"].items()}
-            for task, method, lighting, variation in cells:
-                marker = self.eval_dir(task, method, lighting, variation) / "cell.json"
+            for c in cells:
+                task, method = c.task, c.method
+                marker = self.eval_dir(*c) / "cell.json"
                 if not marker.exists():  # only with report_only: a cell not run (yet)
-                    rep.setdefault("missing", []).append([name, task, method, lighting, variation])
+                    extra = [f"training seed +{c.seed}", f"{c.episodes} episodes"] if c.episodes else []
+                    rep.setdefault("missing", []).append([name, task, method, c.lighting, c.variation, *extra])
                     continue
                 cell = _finished_cell(marker, task)
                 rec = cell["result"]
-                row = {"task": task, "method": method, "label": labels[method], "episodes": rec["episodes"],
+                label = labels[method] + (f", training seed {self.seed + c.seed}" if "train_seeds" in TABLES[name] else "")
+                row = {"task": task, "method": method, "label": label, "episodes": rec["episodes"],
+                       "eval_dir": str(self.eval_dir(*c).relative_to(self.out)),
                        "recipe_revision": cell.get("recipe_revision", 1),
                        "stages": {s: {"success": v["success"], "ci95": v["ci95"]} for s, v in rec["stages"].items()},
                        "failures": rec["failures"]}
                 if name == "robustness":
-                    row.update(lighting=lighting, variation=variation)
+                    row.update(lighting=c.lighting, variation=c.variation)
+                if "train_seeds" in TABLES[name]:
+                    row["train_seed"] = self.seed + c.seed
                 rows.append(row)
             rep[name] = rows
+        rep["paired"] = paired_comparisons(self.out, rep)
         trainings = {}  # each finished training cell's length: its budget (equal cost) or a fixed count
-        for task, method in dict.fromkeys(c[:2] for cs in self.cells.values() for c in cs):
-            marker = self.train_dir(task, method) / "cell.json"
+        for task, method, seed in dict.fromkeys(c.training for cs in self.cells.values() for c in cs):
+            marker = self.train_dir(task, method, seed) / "cell.json"
             if marker.exists():
                 res = read_json(marker, "benchmark cell")["result"]
-                trainings[f"{task}/{method}"] = {"steps": res.get("steps_done"),
+                trainings[str(self.train_dir(task, method, seed).relative_to(self.out / "runs"))] = {"steps": res.get("steps_done"),
                                                   "budget_s": (res.get("budget") or {}).get("seconds"),
                                                   "best_step": res.get("best_step")}
         rep["trainings"] = trainings
@@ -386,3 +415,30 @@ def _job(bench: "Benchmark", kind: str, key: tuple, line: int) -> None:
         bench.train(*key)
     else:
         bench.evaluate(*key)
+
+
+# the method every paired comparison of a table's rows is made against, where the table has it
+REFERENCE = "vitacmotor"
+
+
+def paired_comparisons(out: Path, rep: dict) -> list:
+    """ViTacMotor against every other row of Table 1 and of its long rows, task by task (and training seed by
+    seed), on the same episodes: ``evaluation.results.compare_stages``, and the erased fraction's paired
+    difference where the task records one."""
+    pairs = []
+    for name in ("table1", "table1_long"):
+        rows = rep.get(name) or []
+        for ref in (r for r in rows if r["method"] == REFERENCE):
+            for other in rows:
+                if other["method"] == REFERENCE or other["task"] != ref["task"] \
+                        or other.get("train_seed") != ref.get("train_seed"):
+                    continue
+                a, b = out / ref["eval_dir"], out / other["eval_dir"]
+                st = compare_stages(a, b)
+                entry = {"table": name, "task": ref["task"], "a": ref["label"], "b": other["label"], **st}
+                try:
+                    entry["erased_fraction"] = compare_evals(a, b, "erased_fraction")
+                except VitacError:  # a task without that ground truth
+                    pass
+                pairs.append(entry)
+    return pairs

@@ -8,6 +8,7 @@ from vitacbullet.evaluation.results import read_results
 from vitacbullet.tasks import stage_label
 
 TITLES = {"table1": "Table 1: per-stage success of all methods",
+          "table1_long": "Table 1, the claim's rows: 50 episodes for each of two training seeds",
           "table2": "Table 2: ablation of TMC and MoT (ViTacMotor)",
           "table3": "Table 3: tactile representations embedded in ACT and DP (whiteboard erasing)",
           "table4": "Table 4: fusion strategies (ViTacMotor with TMC)",
@@ -21,7 +22,7 @@ def _pct(v) -> str:
 def markdown(report: dict) -> str:
     lines = [f"Preset `{report['preset']}`, {report['episodes_per_cell']} evaluation episodes per cell. "
              "Success rates in %, Wilson 95 % intervals in parentheses." + _training_caption(report), ""]
-    for name in ("table1", "table2", "table3", "table4", "robustness"):
+    for name in TITLES:
         rows = report.get(name)
         if not rows:
             continue
@@ -39,10 +40,44 @@ def markdown(report: dict) -> str:
                 lines.append(f"| {r['label']} | " + (f"{_condition(r)} | " if cond else "")
                              + " | ".join(_pct(r["stages"][s]) for s in stages) + " |")
             lines.append("")
+            lines += _seed_spread(trs, stages[-1])
+    lines += _paired(report.get("paired") or [])
     if report.get("missing"):
-        missing = (f"{t} {task} {m} {l}/{v}" for t, task, m, l, v in report["missing"])
+        missing = (f"{t} {task} {m} {l}/{v}" + (f" ({', '.join(x)})" if x else "") for t, task, m, l, v, *x in report["missing"])
         lines += ["Cells not run (yet): " + ", ".join(missing), ""]
     return "\n".join(lines) + "\n"
+
+
+def _seed_spread(rows: list, stage: str) -> list:
+    """Under a table with training seeds: how far each method's seeds lie apart on ``stage``."""
+    seeded = [r for r in rows if "train_seed" in r]
+    methods = list(dict.fromkeys(r["method"] for r in seeded))
+    parts = []
+    for m in methods:
+        rates = [(r["train_seed"], r["stages"][stage]["success"]) for r in seeded if r["method"] == m]
+        if len(rates) > 1:
+            vals = [100 * v for _, v in rates]
+            label = seeded[[r["method"] for r in seeded].index(m)]["label"].split(",")[0]
+            parts.append(f"{label} {' / '.join(f'{v:.0f}' for v in vals)} % (spread {max(vals) - min(vals):.0f} points)")
+    return [f"Whole task by training seed: {'; '.join(parts)}.", ""] if parts else []
+
+
+def _paired(pairs: list) -> list:
+    """The paired comparisons (cells.paired_comparisons) as one table."""
+    if not pairs:
+        return []
+    lines = ["### Paired comparisons on the same episodes (`vitacbullet compare A B`)", "",
+             "Whole task: episodes only A / only B completed, exact sign test; stages reached and erased fraction: "
+             "mean A − B with a 95 % bootstrap interval.", "",
+             "| table | task | A | B | episodes | only A / only B (p) | stages reached A − B | erased fraction A − B |",
+             "|---|---|---|---|---|---|---|---|"]
+    for e in pairs:
+        r, ef = e["stages_reached"], e.get("erased_fraction")
+        erased = f"{ef['diff']:+.3f} ({ef['ci95'][0]:+.3f} to {ef['ci95'][1]:+.3f})" if ef else "–"
+        lines.append(f"| {e['table']} | {e['task']} | {e['a']} | {e['b']} | {e['episodes']} | {e['a_only']} / "
+                     f"{e['b_only']} ({e['sign_test_p']:.2g}) | {r['diff']:+.2f} ({r['ci95'][0]:+.2f} to "
+                     f"{r['ci95'][1]:+.2f}) | {erased} |")
+    return lines + [""]
 
 
 def _training_caption(report: dict) -> str:
@@ -78,7 +113,7 @@ def bar_charts(report: dict, out: Path) -> list:
     import matplotlib.pyplot as plt
 
     paths = []
-    for name in ("table1", "table2", "table3", "table4", "robustness"):
+    for name in TITLES:
         rows = report.get(name)
         if not rows:
             continue

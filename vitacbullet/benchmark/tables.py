@@ -2,6 +2,8 @@
 and conditions; ``plan`` lists the cells a benchmark run needs."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from vitacbullet.errors import check_choice
 from vitacbullet.tasks import task_names
 
@@ -33,6 +35,12 @@ TABLES = {
     "table1": {"tasks": PAPER_TASKS, "rows": {"ACT*": "act", "DP*": "dp", "ACT + T": "act_t",
                                              "Policy Consensus": "policy_consensus", "TactileACT": "tactile_act",
                                              "ViTacMotor": "vitacmotor"}},
+    # the rows the paper's claim rests on (ViTacMotor against TactileACT and ACT*), on the two tasks it rests
+    # on, with enough episodes to tell 40 % from 70 % and a second training seed for the spread between
+    # trainings: each training (seed offset 0 = Table 1's own) on 50 episodes, the first 15 Table 1's
+    "table1_long": {"tasks": ABLATION_TASKS, "rows": {"ACT*": "act", "TactileACT": "tactile_act",
+                                                      "ViTacMotor": "vitacmotor"},
+                    "episodes": 50, "train_seeds": (0, 1)},
     "table2": {"tasks": ABLATION_TASKS, "rows": {"Base": "vitacmotor_base", "+TMC": "vitacmotor_tmc",
                                                  "+MoT": "vitacmotor_mot", "+TMC +MoT (ViTacMotor)": "vitacmotor"}},
     "table3": {"tasks": ("whiteboard_erasing",), "rows": {
@@ -46,8 +54,25 @@ TABLES = {
                                   ("temporal", "none"), ("none", "object"))},
 }
 
+class Cell(NamedTuple):
+    """One evaluation cell: a method trained with seed offset ``seed`` (0: the benchmark's own seed), evaluated
+    under (lighting, variation) on ``episodes`` episodes (None: the benchmark's count)."""
+
+    task: str
+    method: str
+    lighting: str
+    variation: str
+    seed: int = 0
+    episodes: int | None = None
+
+    @property
+    def training(self) -> tuple:
+        """The training cell it evaluates: (task, method, seed)."""
+        return self.task, self.method, self.seed
+
+
 def plan(tasks=None, methods=None, tables=None) -> dict:
-    """{table: [(task, method, lighting, variation), ...]} restricted to the chosen tasks/methods/tables."""
+    """{table: [Cell, ...]} restricted to the chosen tasks/methods/tables."""
     for t in tasks or ():
         check_choice("task", t, task_names())
     for m in methods or ():
@@ -59,8 +84,9 @@ def plan(tasks=None, methods=None, tables=None) -> dict:
         if tables and name not in tables:
             continue
         conds = spec.get("conditions", (NOMINAL,))
-        cells = [(task, m, *c) for task in spec["tasks"] if not tasks or task in tasks
-                 for m in spec["rows"].values() if not methods or m in methods for c in conds]
+        cells = [Cell(task, m, *c, seed, spec.get("episodes")) for task in spec["tasks"] if not tasks or task in tasks
+                 for m in spec["rows"].values() if not methods or m in methods
+                 for seed in spec.get("train_seeds", (0,)) for c in conds]
         if cells:
             out[name] = cells
     return out

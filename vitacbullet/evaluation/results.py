@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from vitacbullet.errors import VitacError
-from vitacbullet.evaluation.stats import paired_bootstrap
+from vitacbullet.evaluation.stats import paired_bootstrap, sign_test
 from vitacbullet.io import read_json
 
 
@@ -19,20 +19,46 @@ def read_results(path) -> dict:
     return r
 
 
-def compare_evals(a, b, key: str, n_resamples: int = 10_000, seed: int = 0) -> dict:
-    """Paired comparison of two evaluations' per-episode ``final[key]`` (e.g. ``erased_fraction``):
-    ``a`` and ``b`` are eval folders or their ``results.json``; they must share the episode seeds."""
-
+def _paired_episodes(a, b, need=None) -> tuple:
+    """The per-episode records of evaluations ``a`` and ``b`` (folders or results.json), episode-sorted and
+    checked to share their seeds; ``need(f, episodes)`` may refuse one first."""
     runs = []
     for f in (a, b):
         res = read_results(f)
         eps = sorted(res["per_episode"], key=lambda e: e["episode"])
-        if any(key not in e.get("final", {}) for e in eps):
-            have = sorted(eps[0].get("final", {})) if eps else []
-            raise VitacError(f"{f}: not every episode records final[{key!r}] (it has: {', '.join(have)})")
-        runs.append((f, res["seeds"][:len(eps)], [e["final"][key] for e in eps]))
-    (fa, sa, va), (fb, sb, vb) = runs
+        if need is not None:
+            need(f, eps)
+        runs.append((f, res["seeds"][:len(eps)], eps))
+    (fa, sa, ea), (fb, sb, eb) = runs
     if sa != sb:
         raise VitacError(f"{fa} and {fb} were run on different episode seeds, so they cannot be paired; "
                          "evaluate both with the same --seed and --episodes")
-    return dict(paired_bootstrap(va, vb, n_resamples, seed), key=key)
+    return ea, eb
+
+
+def compare_evals(a, b, key: str, n_resamples: int = 10_000, seed: int = 0) -> dict:
+    """Paired comparison of two evaluations' per-episode ``final[key]`` (e.g. ``erased_fraction``):
+    ``a`` and ``b`` are eval folders or their ``results.json``; they must share the episode seeds."""
+
+    def need(f, eps):
+        if any(key not in e.get("final", {}) for e in eps):
+            have = sorted(eps[0].get("final", {})) if eps else []
+            raise VitacError(f"{f}: not every episode records final[{key!r}] (it has: {', '.join(have)})")
+
+    ea, eb = _paired_episodes(a, b, need)
+    return dict(paired_bootstrap([e["final"][key] for e in ea], [e["final"][key] for e in eb], n_resamples, seed),
+                key=key)
+
+
+def compare_stages(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
+    """Paired comparison of two evaluations' outcomes, for any task: whole-task success as the episodes
+    only A and only B completed with the exact sign test, and the stages reached per episode (a count,
+    0 to the number of stages) as a mean difference with its bootstrap interval."""
+    ea, eb = _paired_episodes(a, b)
+    last = [list(e["stages"])[-1] for e in ea[:1]] or ["whole_task"]
+    a_only = sum(bool(x["stages"][last[0]]) and not y["stages"][last[0]] for x, y in zip(ea, eb))
+    b_only = sum(bool(y["stages"][last[0]]) and not x["stages"][last[0]] for x, y in zip(ea, eb))
+    reached = paired_bootstrap([sum(map(bool, e["stages"].values())) for e in ea],
+                               [sum(map(bool, e["stages"].values())) for e in eb], n_resamples, seed)
+    return {"episodes": len(ea), "stage": last[0], "a_only": a_only, "b_only": b_only,
+            "sign_test_p": sign_test(a_only, b_only), "stages_reached": reached}

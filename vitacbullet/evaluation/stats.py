@@ -32,3 +32,13 @@ def paired_bootstrap(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
     lo, hi = np.percentile(d[idx].mean(1), [2.5, 97.5])
     return {"mean_a": float(a.mean()), "mean_b": float(b.mean()), "diff": float(d.mean()),
             "ci95": [float(lo), float(hi)], "episodes": int(d.size)}
+
+
+def sign_test(a_only: int, b_only: int) -> float:
+    """Exact two-sided sign (McNemar) test of paired successes: ``a_only`` episodes only A completed,
+    ``b_only`` only B; the probability of a split at least this uneven if either is equally likely."""
+    n, k = int(a_only) + int(b_only), min(int(a_only), int(b_only))
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
