@@ -47,6 +47,16 @@ class Task:
     # DART noise (rad, VitacEnv's action_noise) the demos are recorded with unless told otherwise: a
     # level the expert survives (diagnostics.expert_tolerance), so the demos show recoveries
     demo_action_noise: float = 0.0
+    # what a demo's recovery from an error of the kind policies make looks like in the ground truth it
+    # records (``recovery_frames``); diagnostics.demo_recoveries counts the demos that show one
+    recovery_kind: str = ""
+
+    @classmethod
+    def recovery_frames(cls, privileged: dict, stages: dict):
+        """One episode's frames (bool array) at which its demo is in an error it recovers from, from its
+        privileged ground truth and stage flags ({name: array over frames}); None: not defined here."""
+        return None
+
     # set by register_task
     env_id: str | None = None  # the gymnasium id, None for a task without one
     default_demos: int = 0  # demos recorded when no count is given (the paper's Table 1 counts)

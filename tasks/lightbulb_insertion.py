@@ -103,6 +103,12 @@ class LightbulbInsertion(Task):
     # these change the demos, not the scene, so the revision stays; off_fit_dart is a switch (0 or 1)
     expert_options = {"off_fit_share": (0.0, 1.0), "off_fit_dart": (0, 1)}
 
+    recovery_kind = "pushed on the socket above F_BACKOFF with the plug not in: lifted and searched"
+
+    @classmethod
+    def recovery_frames(cls, privileged: dict, stages: dict):
+        return (privileged["socket_force"] > F_BACKOFF) & (privileged["insertion_depth"] < NOT_IN)
+
     def load(self, rig) -> None:
         self.rig = rig
         self.arm = rig.arms[0]

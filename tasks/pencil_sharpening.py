@@ -94,6 +94,12 @@ class PencilSharpening(Task):
     revision = 4
     demo_action_noise = 0.004  # 20 / 20 at 0, 2 and 4 mrad on revision 4 (docs/tasks.md)
 
+    recovery_kind = "pressed the blade above the cutting window (F_SHARP_MAX): eased off"
+
+    @classmethod
+    def recovery_frames(cls, privileged: dict, stages: dict):
+        return privileged["blade_force"] > F_SHARP_MAX
+
     def load(self, rig) -> None:
         self.rig = rig
         self.arm = rig.arms[0]

@@ -67,6 +67,12 @@ class TubeCollection(Task):
     max_steps = 400
     demo_action_noise = 0.004  # the expert's 17 / 20 at 0, 18 / 20 at 2 and 17 / 20 at 4 mrad (docs/tasks.md)
 
+    recovery_kind = "met the rack off the hole (above F_SEARCH after the grasp): backed off and searched"
+
+    @classmethod
+    def recovery_frames(cls, privileged: dict, stages: dict):
+        return (privileged["tube_force"] > F_SEARCH) & stages["grasp_tube"]
+
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
         self.arm = rig.arms[0]

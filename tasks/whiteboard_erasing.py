@@ -68,6 +68,12 @@ class WhiteboardErasing(Task):
     # HEIGHT_RANGE. The same random draws at every spread, so only the height's scale changes
     scene_options = {"board_height_mm": (0.0, 12.0)}
 
+    recovery_kind = "pressed above the erasing window (F_MAX) and came back into it"
+
+    @classmethod
+    def recovery_frames(cls, privileged: dict, stages: dict):
+        return privileged["board_force"] > F_MAX
+
     def load(self, rig) -> None:
         self.rig, c = rig, rig.c
         self.arm = rig.arms[0]
