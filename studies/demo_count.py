@@ -32,6 +32,7 @@ from vitacbullet.errors import VitacError, check_choice, run_script
 from vitacbullet.evaluation.results import read_results
 from vitacbullet.io import read_json, write_json_atomic
 from vitacbullet.tasks import stage_label, task_class
+from vitacbullet.viz import percent_with_ci
 
 LABELS = {m: lab for lab, m in TABLES["table1"]["rows"].items()}
 
@@ -117,9 +118,7 @@ def plot(result: dict, path: Path) -> None:
             if not pts:
                 continue
             xs = [r["demos"] for r in pts]
-            ys = [100 * r["stages"][stage]["success"] for r in pts]
-            err = [[y - 100 * r["stages"][stage]["ci95"][0] for y, r in zip(ys, pts)],
-                   [100 * r["stages"][stage]["ci95"][1] - y for y, r in zip(ys, pts)]]
+            ys, err = percent_with_ci([r["stages"][stage] for r in pts])
             ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=LABELS[method])
         ax.set_xscale("log", base=2)
         ax.set_xlabel("demonstrations")

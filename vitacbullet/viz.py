@@ -87,3 +87,10 @@ def panels(raw, cumulative, transient, tmc, cumulative_scale: float, transient_s
     if labels:
         ims = [label(a, t) for a, t in zip(ims, PANELS)]
     return np.concatenate(ims, axis=1)
+
+
+def percent_with_ci(stats) -> tuple:
+    """Success rates in % and their Wilson intervals as matplotlib's asymmetric ``yerr``, from stage
+    records ({"success", "ci95"}, as evaluations write them)."""
+    ys = [100 * s["success"] for s in stats]
+    return ys, [[y - 100 * s["ci95"][0] for y, s in zip(ys, stats)], [100 * s["ci95"][1] - y for y, s in zip(ys, stats)]]

@@ -6,6 +6,7 @@ from pathlib import Path
 from vitacbullet.benchmark.tables import METHODS, NOMINAL, TABLES
 from vitacbullet.evaluation.results import read_results
 from vitacbullet.tasks import stage_label
+from vitacbullet.viz import percent_with_ci
 
 TITLES = {"table1": "Table 1: per-stage success of all methods",
           "table1_long": "Table 1, the claim's rows: 50 episodes for each of two training seeds",
@@ -131,9 +132,7 @@ def bar_charts(report: dict, out: Path) -> list:
             stages = list(trs[0]["stages"])
             width = 0.8 / len(trs)
             for j, (r, lab) in enumerate(zip(trs, labels)):
-                ys = [100 * r["stages"][s]["success"] for s in stages]
-                err = [[100 * (r["stages"][s]["success"] - r["stages"][s]["ci95"][0]) for s in stages],
-                       [100 * (r["stages"][s]["ci95"][1] - r["stages"][s]["success"]) for s in stages]]
+                ys, err = percent_with_ci([r["stages"][s] for s in stages])
                 xs = [i + (j - (len(trs) - 1) / 2) * width for i in range(len(stages))]
                 ax.bar(xs, ys, width=width * 0.95, yerr=err, capsize=2, label=lab, color=colours[lab])
             ax.set_xticks(range(len(stages)), [stage_label(task, s) for s in stages], fontsize=7)

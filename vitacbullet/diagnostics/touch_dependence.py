@@ -32,6 +32,7 @@ from vitacbullet.evaluation.executor_check import CPU_ENV, expert_episode
 from vitacbullet.evaluation.rollout import EVAL_BASE, evaluate, summarize
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import failure_counts, stage_label, task_class
+from vitacbullet.viz import percent_with_ci
 
 EXPERTS = {"expert": True, "touch-blind expert": "blind"}
 
@@ -137,8 +138,7 @@ def _plot(path: Path, result: dict, agents, values, by, stages) -> None:
         for j, a in enumerate(agents):
             pts = [(v, by[(a, v)]["stages"][stage]) for v in values if (a, v) in by]
             xs = [v + (j - (len(agents) - 1) / 2) * 0.12 for v, _ in pts]  # side by side, not on top
-            ys = [100 * s["success"] for _, s in pts]
-            err = [[100 * (s["success"] - s["ci95"][0]) for _, s in pts], [100 * (s["ci95"][1] - s["success"]) for _, s in pts]]
+            ys, err = percent_with_ci([s for _, s in pts])
             ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=a, linestyle="--" if a in EXPERTS else "-")
         ax.set_xticks(values)
         ax.set_xlabel(f"{result['option']} (± spread)")
