@@ -5,8 +5,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-BEGIN, END = "<!-- begin results/benchmark.md -->", "<!-- end results/benchmark.md -->"
-BEGIN_T1, END_T1 = "<!-- begin results/benchmark.md: Table 1 -->", "<!-- end results/benchmark.md: Table 1 -->"
 README_MAX_BYTES = 15360
 
 
@@ -29,15 +27,25 @@ def test_ci_runs_the_readme_test_command():
     assert command == ci
 
 
+MARKER = re.compile(r"<!-- begin (results/[^:>]+?\.md)(: Table 1)? -->")
+
+
 def test_the_docs_show_the_committed_tables():
-    """The tables are results/benchmark.md as the benchmark wrote it, not a copy that can drift: after
-    regenerating the report, paste it between the markers again (Table 1 alone in the README, the whole
-    report in docs/results.md)."""
-    report = (ROOT / "results" / "benchmark.md").read_text()
-    readme = (ROOT / "README.md").read_text()
-    assert _block(readme, BEGIN_T1, END_T1) == _table1(report)
-    results = (ROOT / "docs" / "results.md").read_text()
-    assert _block(results, BEGIN, END) == report.strip("\n")
+    """The tables are a benchmark report as the benchmark wrote it, not a copy that can drift: each block
+    between ``<!-- begin results/…/benchmark.md[: Table 1] -->`` and its end marker is that file (or its
+    Table 1). After regenerating a report, paste it between the markers again. The README shows one
+    Table 1, docs/results.md the whole report of results/benchmark.md."""
+    blocks = []
+    for doc in DOCS:
+        text = doc.read_text()
+        for m in MARKER.finditer(text):
+            path, t1 = m.group(1), m.group(2) or ""
+            report = (ROOT / path).read_text()
+            got = _block(text, m.group(0), f"<!-- end {path}{t1} -->")
+            assert got == (_table1(report) if t1 else report.strip("\n")), (doc.name, path)
+            blocks.append((doc.name, path, bool(t1)))
+    assert sum(d == "README.md" and t1 for d, _, t1 in blocks) == 1
+    assert ("results.md", "results/benchmark.md", False) in blocks
 
 
 def test_table1_is_cut_at_the_next_table():
