@@ -33,7 +33,7 @@ from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_expert_options
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.evaluation.during_training import TrainEval
-from vitacbullet.evaluation.results import compare_evals, compare_stages
+from vitacbullet.evaluation.results import compare_outcomes
 from vitacbullet.evaluation.rollout import evaluate
 from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
 from vitacbullet.tasks import check_task_revision, task_class
@@ -433,12 +433,6 @@ def paired_comparisons(out: Path, rep: dict) -> list:
                 if other["method"] == REFERENCE or other["task"] != ref["task"] \
                         or other.get("train_seed") != ref.get("train_seed"):
                     continue
-                a, b = out / ref["eval_dir"], out / other["eval_dir"]
-                st = compare_stages(a, b)
-                entry = {"table": name, "task": ref["task"], "a": ref["label"], "b": other["label"], **st}
-                try:
-                    entry["erased_fraction"] = compare_evals(a, b, "erased_fraction")
-                except VitacError:  # a task without that ground truth
-                    pass
-                pairs.append(entry)
+                pairs.append({"table": name, "task": ref["task"], "a": ref["label"], "b": other["label"],
+                              **compare_outcomes(out / ref["eval_dir"], out / other["eval_dir"])})
     return pairs

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from vitacbullet.commands import input_path, positive_int
-from vitacbullet.evaluation.results import compare_evals, compare_stages, read_results
+from vitacbullet.evaluation.results import compare_outcomes
 
 HELP = ("paired comparison of two evaluations on the same seeds: the episodes only one completed (exact sign "
         "test), and the mean per-episode difference of stages reached and of a final ground-truth value (e.g. "
@@ -19,18 +19,14 @@ def add_arguments(p):
 
 
 def run(args) -> int:
-    st = compare_stages(args.a, args.b, n_resamples=args.resamples)
+    st = compare_outcomes(args.a, args.b, args.key, n_resamples=args.resamples)
     r = st["stages_reached"]
     print(f"{st['stage']} over {st['episodes']} paired episodes: only A {st['a_only']}, only B {st['b_only']} "
           f"(exact sign test p = {st['sign_test_p']:.3g}); stages reached A {r['mean_a']:.2f}, B {r['mean_b']:.2f}, "
           f"A - B {r['diff']:+.2f} (95 % bootstrap interval {r['ci95'][0]:+.2f} to {r['ci95'][1]:+.2f})")
-    key = args.key
-    if key is None:
-        key = "erased_fraction" if all("erased_fraction" in e.get("final", {}) for f in (args.a, args.b)
-                                       for e in read_results(f)["per_episode"]) else None
-    if key is not None:
-        r = compare_evals(args.a, args.b, key, n_resamples=args.resamples)
-        lo, hi = r["ci95"]
-        print(f"{key} over {r['episodes']} paired episodes: A {r['mean_a']:.3f}, B {r['mean_b']:.3f}, "
-              f"A - B {r['diff']:+.3f} (95 % bootstrap interval {lo:+.3f} to {hi:+.3f})")
+    for key, r in st.items():
+        if isinstance(r, dict) and r.get("key") == key:
+            lo, hi = r["ci95"]
+            print(f"{key} over {r['episodes']} paired episodes: A {r['mean_a']:.3f}, B {r['mean_b']:.3f}, "
+                  f"A - B {r['diff']:+.3f} (95 % bootstrap interval {lo:+.3f} to {hi:+.3f})")
     return 0

@@ -55,10 +55,22 @@ def compare_stages(a, b, n_resamples: int = 10_000, seed: int = 0) -> dict:
     only A and only B completed with the exact sign test, and the stages reached per episode (a count,
     0 to the number of stages) as a mean difference with its bootstrap interval."""
     ea, eb = _paired_episodes(a, b)
-    last = [list(e["stages"])[-1] for e in ea[:1]] or ["whole_task"]
-    a_only = sum(bool(x["stages"][last[0]]) and not y["stages"][last[0]] for x, y in zip(ea, eb))
-    b_only = sum(bool(y["stages"][last[0]]) and not x["stages"][last[0]] for x, y in zip(ea, eb))
+    stage = list(ea[0]["stages"])[-1] if ea else "whole_task"
+    a_only = sum(bool(x["stages"][stage]) and not y["stages"][stage] for x, y in zip(ea, eb))
+    b_only = sum(bool(y["stages"][stage]) and not x["stages"][stage] for x, y in zip(ea, eb))
     reached = paired_bootstrap([sum(map(bool, e["stages"].values())) for e in ea],
                                [sum(map(bool, e["stages"].values())) for e in eb], n_resamples, seed)
-    return {"episodes": len(ea), "stage": last[0], "a_only": a_only, "b_only": b_only,
+    return {"episodes": len(ea), "stage": stage, "a_only": a_only, "b_only": b_only,
             "sign_test_p": sign_test(a_only, b_only), "stages_reached": reached}
+
+
+def compare_outcomes(a, b, key: str | None = None, n_resamples: int = 10_000, seed: int = 0) -> dict:
+    """``compare_stages`` and, under ``key``, ``compare_evals`` of ``final[key]``; ``key`` None: the erased
+    fraction where every episode of both evaluations records it (the whiteboard), else no value."""
+    out = compare_stages(a, b, n_resamples, seed)
+    if key is None:
+        ea, eb = _paired_episodes(a, b)
+        key = "erased_fraction" if all("erased_fraction" in e.get("final", {}) for e in ea + eb) else None
+    if key is not None:
+        out[key] = compare_evals(a, b, key, n_resamples, seed)
+    return out
