@@ -219,3 +219,62 @@ def test_expert_options_reach_only_the_tasks_whose_expert_has_them(tmp_path):
         Benchmark(tmp_path / "b", preset="tiny", tasks=["whiteboard_erasing"], expert_options={"off_fit_share": 0.5})
     with pytest.raises(VitacError, match=r"in \[0.0, 1.0\]"):
         Benchmark(tmp_path / "c", preset="tiny", tasks=["lightbulb_insertion"], expert_options={"off_fit_share": -1})
+
+
+def test_a_training_whose_checkpoint_is_gone_is_retrained_to_the_same_weights(tmp_path):
+    """A benchmark folder without its checkpoints (deleted, or copied as its small files) resumes: a
+    finished training cell is trained again for the steps its budget set, checked against its recorded
+    validation loss, and its new evaluations are made with the same weights as the finished ones."""
+    import shutil
+
+    from vitacbullet.training.checkpoint import load_weights, resolve_checkpoint
+
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=2,
+              tables=["table1"], max_steps=3, progress=False, budget_minutes=0.01)  # 2 demos: one to validate on
+    rep = Benchmark(tmp_path, **kw).run()
+    run = tmp_path / "runs" / "whiteboard_erasing" / "act"
+    before = load_weights(resolve_checkpoint(run))
+    rec = json.loads((run / "cell.json").read_text())
+    assert rec["result"]["val"] and rec["result"]["budget"]
+    shutil.rmtree(run / "checkpoints")
+    demos = tmp_path / "demos" / "whiteboard_erasing"
+    shutil.rmtree(demos / "data")  # the demos too: recorded again and checked against their cell.json
+    ev = tmp_path / "evals" / "whiteboard_erasing" / "act" / "none-none"
+    shutil.rmtree(ev)  # an evaluation still to run, as a longer row's would be
+    rep2 = Benchmark(tmp_path, resume=True, **kw).run()
+    after = load_weights(resolve_checkpoint(run))
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert rep2["table1"][0]["stages"] == rep["table1"][0]["stages"]
+    rec2 = json.loads((run / "cell.json").read_text())
+    assert rec2["result"] == rec["result"] and rec2["retrained"]["checked"]  # the original record is kept
+    assert not run.with_name("act.retrain").exists() and (demos / "data" / "meta.json").exists()
+    # a record the retraining does not reproduce is refused, and the retrained run is left to look at
+    shutil.rmtree(run / "checkpoints")
+    rec["result"]["val"]["loss"] += 0.5
+    (run / "cell.json").write_text(json.dumps(rec))
+    with pytest.raises(VitacError, match="does not reproduce its recorded validation losses"):
+        Benchmark(tmp_path, resume=True, **dict(kw, methods=["act"], tables=["table1"])).train("whiteboard_erasing", "act")
+    assert not (run / "checkpoints").exists() and (run.with_name("act.retrain") / "checkpoints").exists()
+    rec["result"].pop("steps_done")
+    (run / "cell.json").write_text(json.dumps(rec))
+    with pytest.raises(VitacError, match="records no steps_done"):
+        Benchmark(tmp_path, resume=True, **kw).train("whiteboard_erasing", "act")
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_second_training_seed_trains_for_the_first_seeds_budgeted_steps(tmp_path, monkeypatch, jobs):
+    """Under a time budget the second seed does not probe its own step time: it trains for the total the
+    first seed's budget set (its spread is the seeds', not the load's), with --jobs 2 too, where the
+    scheduler must run the first seed's training before the second."""
+    from vitacbullet.benchmark.tables import TABLES
+
+    monkeypatch.setitem(TABLES["table1_long"], "episodes", 1)
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=1,
+              tables=["table1_long"], max_steps=2, progress=False, budget_minutes=0.01, jobs=jobs)
+    rep = Benchmark(tmp_path, **kw).run()
+    runs = tmp_path / "runs" / "whiteboard_erasing"
+    first, second = (json.loads((runs / d / "cell.json").read_text())["result"] for d in ("act", "act-seed1"))
+    assert "step_seconds" in first["budget"] and second["steps_done"] == first["steps_done"]
+    assert second["budget"] == {"seconds": 0.6, "steps_from": "whiteboard_erasing/act"}
+    assert rep["trainings"]["whiteboard_erasing/act-seed1"]["steps_from"] == "whiteboard_erasing/act"
+    assert "A second training seed trains for its first seed's steps" in (tmp_path / "benchmark.md").read_text()

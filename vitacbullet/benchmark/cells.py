@@ -166,6 +166,17 @@ class Benchmark:
                                 backend=self.backend, address=self.address).run()
             return {k: meta[k] for k in ("episodes", "frames", "expert_success_rate", "attempted")}
 
+        marker = path / "cell.json"
+        if marker.exists() and not (path / "data" / "meta.json").exists():
+            # finished, but its data is gone (deleted for disk, or a copy of the small files): the same seed
+            # records the same episodes (data/demos.py), checked against the record
+            old = _finished_cell(marker, task)["result"]
+            print(f"{path}: demo data missing; recording its {old.get('episodes')} episodes again")
+            new = run(path)
+            if any(new[k] != old.get(k) for k in ("episodes", "frames")):
+                raise VitacError(f"demos {path} recorded again hold {new['episodes']} episodes and {new['frames']} "
+                                 f"frames, not the {old.get('episodes')} and {old.get('frames')} its cell.json "
+                                 "records; this machine records other demos, so start a new --out")
         self._cell(path, run, task, recipe=False)
         return path
 
@@ -188,19 +199,73 @@ class Benchmark:
         data = self.demos_for(task, method)
         path = self.train_dir(task, method, seed)
 
-        def run(p):
+        def run(p, steps=self.steps, budget_s=self.budget_s):
             torch.set_num_threads(self.threads)
             evaluator = None if self.select is None else TrainEval(*self.select, seed=self.seed,
                                                                    max_steps=self.max_steps)
             # a resumed training keeps the total its budget set (train ignores budget_s then)
-            s = train(policy, data, p, preset=self.preset, steps=self.steps, resume=has_checkpoint(p),
+            s = train(policy, data, p, preset=self.preset, steps=steps, resume=has_checkpoint(p),
                       options=dict(options), seed=self.seed + seed, progress=self.progress, position=self.position,
-                      budget_s=self.budget_s, evaluator=evaluator, device=self.device)
+                      budget_s=None if steps is not None else budget_s, evaluator=evaluator, device=self.device)
             keep = ("steps_done", "val", "budget", "best_step", "best_success")
             return {**{k: s[k] for k in keep if k in s}, "threads": self.threads}
 
+        if (path / "cell.json").exists() and not has_checkpoint(path):
+            self._retrain(path, run, task)
+        if seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
+            # a later training seed trains for the steps the first one's budget set, so the spread between
+            # seeds is the seeds' alone, not also the machine's load during two budget probes
+            first = self.train_dir(task, method, 0) / "cell.json"
+            if not first.exists():
+                self.train(task, method, 0)
+            steps = _finished_cell(first, task)["result"]["steps_done"]
+
+            def run_seed(p):
+                rec = run(p, steps=steps)
+                rec["budget"] = {"seconds": self.budget_s, "steps_from": f"{task}/{method}"}
+                return rec
+
+            self._cell(path, run_seed, task)
         self._cell(path, run, task)
         return path
+
+    def _retrain(self, path: Path, run, task: str) -> None:
+        """A finished training cell whose checkpoint is gone (deleted to save disk, or a copy of the
+        benchmark's small files such as results/benchmark_r4) is trained again for the steps it records:
+        a budgeted run's weights equal those of a run of its total steps (training/loop.py), so this gives the
+        same checkpoint, which its finished evaluations were made with. It is trained in ``RUN.retrain``
+        (resumable) and moved in only if its validation losses equal the record's; otherwise this machine
+        does not reproduce that training and mixing the two in one table would be wrong."""
+        marker = path / "cell.json"
+        rec = _finished_cell(marker, task)
+        check_recipe_revision(rec, path)
+        old = rec.get("result", {})
+        if not isinstance(old.get("steps_done"), int):
+            raise VitacError(f"training cell {path} has no checkpoint and its cell.json records no steps_done to "
+                             "retrain it for; move the cell (and its evaluations) away to train it anew")
+        tmp = path.with_name(path.name + ".retrain")
+        print(f"{path}: checkpoint missing; retraining its recorded {old['steps_done']} steps in {tmp}")
+        t = time.time()
+        new = run(tmp, steps=old["steps_done"])
+        want, got = old.get("val") or {}, new.get("val") or {}
+        differ = {k: (want[k], got.get(k)) for k in want
+                  if got.get(k) is None or abs(got[k] - want[k]) > 1e-6 * max(1.0, abs(want[k]))}
+        if differ:
+            raise VitacError(f"training cell {path} retrained for its {old['steps_done']} steps in {tmp} does not "
+                             f"reproduce its recorded validation losses (recorded, retrained: {differ}); this "
+                             "machine trains differently, so start a new --out (or move the cell and its "
+                             "evaluations away)")
+        for f in sorted(tmp.iterdir(), key=lambda f: f.name == "checkpoints"):  # the checkpoint last
+            dest = path / f.name
+            if dest.is_dir():
+                shutil.rmtree(dest)
+            os.replace(f, dest)
+        tmp.rmdir()
+        if not want:
+            print(f"note: {marker} records no validation loss, so the retrained checkpoint is not checked against it")
+        rec["retrained"] = {"seconds": round(time.time() - t, 1), "val": got, "checked": bool(want),
+                            "threads": new.get("threads")}
+        write_json_atomic(marker, rec)
 
     def evaluate(self, task, method, lighting, variation, seed: int = 0, episodes: int | None = None) -> dict:
         ckpt = self.train(task, method, seed)
@@ -281,10 +346,13 @@ class Benchmark:
                     for cell in list(pending):
                         if len(running) >= self.jobs:
                             break
-                        if ("train", cell.training) in busy:
-                            continue  # that training is running: its evaluations wait for it
-                        trained = (self.train_dir(*cell.training) / "cell.json").exists()
-                        job = ("eval", cell) if trained else ("train", cell.training)
+                        key = cell.training
+                        if cell.seed and not (self.train_dir(cell.task, cell.method, 0) / "cell.json").exists():
+                            key = (cell.task, cell.method, 0)  # a later seed takes its steps from the first one's
+                        if ("train", key) in busy:
+                            continue  # that training is running: its evaluations (and later seeds) wait for it
+                        trained = key == cell.training and (self.train_dir(*key) / "cell.json").exists()
+                        job = ("eval", cell) if trained else ("train", key)
                         if job[0] == "eval":
                             pending.remove(cell)
                         line = min(set(range(self.jobs)) - {ln for *_, ln in running.values()})
@@ -336,7 +404,9 @@ class Benchmark:
                 res = read_json(marker, "benchmark cell")["result"]
                 trainings[str(self.train_dir(task, method, seed).relative_to(self.out / "runs"))] = {"steps": res.get("steps_done"),
                                                   "budget_s": (res.get("budget") or {}).get("seconds"),
-                                                  "best_step": res.get("best_step")}
+                                                  "best_step": res.get("best_step"),
+                                                  **({"steps_from": res["budget"]["steps_from"]}
+                                                     if "steps_from" in (res.get("budget") or {}) else {})}
         rep["trainings"] = trainings
         demos = {}
         for d in sorted((self.out / "demos").glob("*/cell.json")):

@@ -94,6 +94,8 @@ def _training_caption(report: dict) -> str:
     else:
         text = (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
                 "method's steps set from its measured step time (benchmark.json, `trainings`).")
+        if any("steps_from" in c for c in cells):
+            text += " A second training seed trains for its first seed's steps."
     if any(c.get("best_step") is not None for c in cells):
         text += (" Each is evaluated at its best checkpoint by rollouts during training, on seeds apart from "
                  "the evaluation's (`trainings`: best_step).")
