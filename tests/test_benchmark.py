@@ -104,6 +104,13 @@ def test_long_rows_train_a_second_seed_reuse_table1s_episodes_and_pair_every_row
         assert (long / "episodes" / f"{k:04d}.json").read_bytes() == (short / "episodes" / f"{k:04d}.json").read_bytes()
     fresh = bm.evaluate(runs / "act", 3, tmp_path / "fresh", max_steps=3, progress=False)
     assert json.loads((long / "results.json").read_text())["per_episode"] == fresh["per_episode"]
+    # a copy of the small files has no episodes/ folders: the records come from the short cell's results.json
+    import shutil
+
+    shutil.rmtree(short / "episodes")
+    bm.Benchmark._reuse_episodes(short, tmp_path / "copy", 3)
+    assert sorted(p.name for p in (tmp_path / "copy" / "episodes").iterdir()) == ["0000.json", "0001.json"]
+    assert (tmp_path / "copy" / "episodes" / "0001.json").read_bytes() == (long / "episodes" / "0001.json").read_bytes()
     assert {(r["method"], r["train_seed"], r["episodes"]) for r in rep["table1_long"]} == {
         (m, s, 3) for m in ("act", "vitacmotor") for s in (0, 1)}
     assert {(e["table"], e["a"], e["b"]) for e in rep["paired"]} == {
@@ -246,7 +253,7 @@ def test_a_training_whose_checkpoint_is_gone_is_retrained_to_the_same_weights(tm
     assert all(torch.equal(before[k], after[k]) for k in before)
     assert rep2["table1"][0]["stages"] == rep["table1"][0]["stages"]
     rec2 = json.loads((run / "cell.json").read_text())
-    assert rec2["result"] == rec["result"] and rec2["retrained"]["checked"]  # the original record is kept
+    assert rec2["result"] == rec["result"] and rec2["retrained"]["val"] == rec["result"]["val"]  # record kept
     assert not run.with_name("act.retrain").exists() and (demos / "data" / "meta.json").exists()
     # a record the retraining does not reproduce is refused, and the retrained run is left to look at
     shutil.rmtree(run / "checkpoints")
@@ -255,6 +262,10 @@ def test_a_training_whose_checkpoint_is_gone_is_retrained_to_the_same_weights(tm
     with pytest.raises(VitacError, match="does not reproduce its recorded validation losses"):
         Benchmark(tmp_path, resume=True, **dict(kw, methods=["act"], tables=["table1"])).train("whiteboard_erasing", "act")
     assert not (run / "checkpoints").exists() and (run.with_name("act.retrain") / "checkpoints").exists()
+    rec["result"].pop("val")
+    (run / "cell.json").write_text(json.dumps(rec))
+    with pytest.raises(VitacError, match="records no validation loss"):
+        Benchmark(tmp_path, resume=True, **kw).train("whiteboard_erasing", "act")
     rec["result"].pop("steps_done")
     (run / "cell.json").write_text(json.dumps(rec))
     with pytest.raises(VitacError, match="records no steps_done"):

@@ -248,6 +248,9 @@ class Benchmark:
         t = time.time()
         new = run(tmp, steps=old["steps_done"])
         want, got = old.get("val") or {}, new.get("val") or {}
+        if not want:
+            raise VitacError(f"training cell {path} has no checkpoint and its cell.json records no validation loss to "
+                             "check a retraining against; move the cell (and its evaluations) away to train it anew")
         differ = {k: (want[k], got.get(k)) for k in want
                   if got.get(k) is None or abs(got[k] - want[k]) > 1e-6 * max(1.0, abs(want[k]))}
         if differ:
@@ -261,10 +264,7 @@ class Benchmark:
                 shutil.rmtree(dest)
             os.replace(f, dest)
         tmp.rmdir()
-        if not want:
-            print(f"note: {marker} records no validation loss, so the retrained checkpoint is not checked against it")
-        rec["retrained"] = {"seconds": round(time.time() - t, 1), "val": got, "checked": bool(want),
-                            "threads": new.get("threads")}
+        rec["retrained"] = {"seconds": round(time.time() - t, 1), "val": got, "threads": new.get("threads")}
         write_json_atomic(marker, rec)
 
     def evaluate(self, task, method, lighting, variation, seed: int = 0, episodes: int | None = None) -> dict:
@@ -289,13 +289,20 @@ class Benchmark:
     def _reuse_episodes(cell: Path, path: Path, episodes: int) -> None:
         """A longer evaluation starts from the episodes a finished cell of the same checkpoint already ran:
         episode k's seed does not depend on the count and an evaluation is deterministic per episode
-        (tests/test_evaluate.py), so they are the episodes it would run; copied, not moved."""
+        (tests/test_evaluate.py), so they are the episodes it would run; copied, not moved. Without its
+        ``episodes/`` folder (a copy of the benchmark's small files) they come from its ``results.json``.
+        Its checkpoint is the same one even if it was retrained (``_retrain`` checks that)."""
         if not (cell / "cell.json").exists() or (path / "episodes").exists():
             return
         (path / "episodes").mkdir(parents=True)
-        for f in sorted((cell / "episodes").glob("*.json")):
-            if int(f.stem) < episodes:
-                shutil.copy2(f, path / "episodes" / f.name)
+        if (cell / "episodes").is_dir():
+            for f in sorted((cell / "episodes").glob("*.json")):
+                if int(f.stem) < episodes:
+                    shutil.copy2(f, path / "episodes" / f.name)
+        elif (cell / "results.json").exists():  # a copy of the small files: the records are in results.json
+            for rec in read_json(cell / "results.json", "evaluation results").get("per_episode", []):
+                if int(rec["episode"]) < episodes:
+                    write_json_atomic(path / "episodes" / f"{int(rec['episode']):04d}.json", rec)
 
     # ---------------------------------------------------------------- the whole run
     def run(self, report_only: bool = False) -> dict:
