@@ -262,6 +262,9 @@ def test_a_training_whose_checkpoint_is_gone_is_retrained_to_the_same_weights(tm
     with pytest.raises(VitacError, match="does not reproduce its recorded validation losses"):
         Benchmark(tmp_path, resume=True, **dict(kw, methods=["act"], tables=["table1"])).train("whiteboard_erasing", "act")
     assert not (run / "checkpoints").exists() and (run.with_name("act.retrain") / "checkpoints").exists()
+    (run / "cell.json").unlink()  # the record lost, its evaluations kept: a new training would mix two policies
+    with pytest.raises(VitacError, match="that training's cell.json is missing"):
+        Benchmark(tmp_path, resume=True, **kw).train("whiteboard_erasing", "act")
     rec["result"].pop("val")
     (run / "cell.json").write_text(json.dumps(rec))
     with pytest.raises(VitacError, match="records no validation loss"):

@@ -212,6 +212,11 @@ class Benchmark:
 
         if (path / "cell.json").exists() and not has_checkpoint(path):
             self._retrain(path, run, task)
+        made = sorted((self.out / "evals" / task / path.name).glob("*/cell.json"))
+        if made and not (path / "cell.json").exists():  # evaluations of a training whose record is lost
+            raise VitacError(f"{made[0].parent} is a finished evaluation of {path}, but that training's cell.json "
+                             "is missing, so a new training would put another policy's episodes in its rows; "
+                             "restore the cell.json (for results/benchmark_r4, from git) or move the evaluations away")
         if seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
             # a later training seed trains for the steps the first one's budget set, so the spread between
             # seeds is the seeds' alone, not also the machine's load during two budget probes
