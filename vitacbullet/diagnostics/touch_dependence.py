@@ -20,11 +20,11 @@ letters, digits, ``-`` and ``_`` as ``_``; ``--resume`` keeps their episodes).
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 from tqdm import tqdm
 
+from vitacbullet.commands import label_folder, labeled_runs
 from vitacbullet.envs.base import VitacEnv, check_scene_options
 from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, run_script
@@ -85,7 +85,7 @@ def touch_dependence(out, task: str = "whiteboard_erasing", option: str = "board
             for v in values:
                 if (label, v) in done:
                     continue
-                d = out / re.sub(r"[^A-Za-z0-9_-]", "_", label) / f"{option}={v:g}"
+                d = out / label_folder(label) / f"{option}={v:g}"
                 r = evaluate(run, int(episodes), d, seed=int(seed), workers=int(workers), resume=True,
                              progress=progress, task=task, scene={option: v}, max_steps=max_steps)
                 _add(result, path, label, v, r["per_episode"], tcls, str(d))
@@ -171,14 +171,7 @@ def main(argv=None) -> int:
 
 
 def _report(a) -> None:
-    checkpoints = {}
-    for item in a.checkpoint:
-        label, sep, run = item.partition("=")
-        if not sep or not label or not run:
-            raise VitacError(f"--checkpoint {item!r}: write LABEL=RUN, e.g. ViTacMotor=runs/whiteboard_erasing/vitacmotor")
-        if not Path(run).exists():
-            raise VitacError(f"--checkpoint {item!r}: {run} does not exist; give a run or checkpoint folder")
-        checkpoints[label] = run
+    checkpoints = labeled_runs(a.checkpoint)
     r = touch_dependence(a.out, a.task, a.option, a.values, a.episodes, a.seed, checkpoints, a.workers, a.resume,
                          not a.no_progress, a.max_steps)
     print((Path(a.out) / "touch_dependence.md").read_text())
