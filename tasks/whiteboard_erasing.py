@@ -67,6 +67,8 @@ class WhiteboardErasing(Task):
     # the board-height spread (± mm) for the touch-dependence study (diagnostics.touch_dependence); unset:
     # HEIGHT_RANGE. The same random draws at every spread, so only the height's scale changes
     scene_options = {"board_height_mm": (0.0, 12.0)}
+    # changes the demos, not the scene, so the revision stays; at 0 the expert is revision 2's, draw for draw
+    expert_options = {"return_share": (0.0, 1.0)}
 
     recovery_kind = "pressed above the erasing window (F_MAX) and came back into it"
 
@@ -206,9 +208,15 @@ class WhiteboardErasing(Task):
                    for r in range(len(REGIONS))}}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng, blind: bool = False):
-        """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``)."""
-        return _EraserExpert(self, rng, blind)
+    def expert(self, rng, return_share: float = 0.0, blind: bool = False):
+        """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``).
+
+        ``return_share``: the share of episodes (drawn per episode) in which the expert leaves the first
+        region after one stroke, with a row of ink on it, wipes the second region, and then comes back to
+        wipe what it sees left on the first. The policies' commonest loss is that state, a region left
+        with ink (``diagnostics.wipe_forces``), which the default expert never reaches, so its demos never
+        show the way back."""
+        return _EraserExpert(self, rng, blind, return_share)
 
 
 FELT_CONTACT_POINTS = 4  # a flat press of the eraser's box on the board; the blind expert assumes the
@@ -231,11 +239,13 @@ class _EraserExpert:
     nominal surface, as a policy that saw the nominal board in every demonstration but cannot feel would.
     """
 
-    def __init__(self, task: WhiteboardErasing, rng, blind: bool = False):
+    def __init__(self, task: WhiteboardErasing, rng, blind: bool = False, return_share: float = 0.0):
         self.t, self.rng, self.blind = task, rng, blind
         self.f_target = float(rng.uniform(2.6, 4.0))
         self.speed = float(rng.uniform(0.8, 1.2))
         self.mover = Mover(task.arm, rng, speed=0.22 * self.speed, force_gain=FORCE_GAIN)
+        # drawn only when asked for, so that at 0 every later draw is revision 2's
+        self.leave_first = return_share > 0 and float(rng.uniform()) < return_share
         self.plan = self._plan()
 
     def _force(self) -> float:
@@ -279,18 +289,27 @@ class _EraserExpert:
         lift = self._board_point((0, -0.12), 0.09)
         yield from self.mover.go(np.array([epos[0], epos[1], lift[2]]), yaw, 0.0, settle_max=0)
         for r, (rx, ry) in enumerate(REGIONS):
+            left_early = self.leave_first and r == 0  # one stroke, then on to the next region
             for k, dy in enumerate((-0.011, 0.011)):
                 dy += self.rng.normal(0, 0.002)
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
-                yield from self._stroke(x0, x1, ry + dy)
-            for _ in range(REWIPES):
-                left = self._ink_left(r)
-                if len(left) == 0:
-                    break
-                row = left[np.abs(left[:, 1] - left[0, 1]) < CELL / 2]  # the first row with ink left
-                yield from self._stroke(row[:, 0].min() - 0.03, row[:, 0].max() + 0.03, float(left[0, 1]))
+                if not (left_early and k == 1):
+                    yield from self._stroke(x0, x1, ry + dy)
+            if not left_early:
+                yield from self._rewipe(r)
+        if self.leave_first:
+            yield from self._rewipe(0)  # back to the region left with ink, as the cameras show it
         while True:
             yield from self.mover.hold(self.mover.target, 0.0, 0.0, steps=1)
+
+    def _rewipe(self, region: int):
+        """Up to REWIPES strokes over the region's first row with ink left, while any is left."""
+        for _ in range(REWIPES):
+            left = self._ink_left(region)
+            if len(left) == 0:
+                break
+            row = left[np.abs(left[:, 1] - left[0, 1]) < CELL / 2]  # the first row with ink left
+            yield from self._stroke(row[:, 0].min() - 0.03, row[:, 0].max() + 0.03, float(left[0, 1]))
 
     def __call__(self) -> np.ndarray:
         return next(self.plan)

@@ -152,6 +152,38 @@ def test_the_expert_wipes_again_where_ink_is_left_and_the_demo_goes_on_past_succ
         VitacEnv("whiteboard_erasing", after_success=-1, **SMALL)
 
 
+def test_return_share_demos_leave_the_first_region_with_ink_and_come_back_for_it():
+    """expert option return_share=1: one stroke on region 0, both on region 1, then back to region 0's
+    ink; the episode still succeeds. At 0 the expert draws nothing more (its demos are revision 2's)."""
+    from vitacbullet.diagnostics.wipe_forces import episode_summary
+
+    e = VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 1.0}, **SMALL)
+    try:
+        obs, info = e.reset(seed=3)
+        assert e._expert.leave_first
+        force, xy, erased = [], [], []
+        for _ in range(e.max_steps):
+            obs, _, term, trunc, info = e.step(info["privileged"]["expert_action"])
+            p = info["privileged"]
+            force.append(p["board_force"]), xy.append(p["eraser_pose"][:2])
+            erased.append([p["erased_region_1"], p["erased_region_2"]])
+            if term or trunc:
+                break
+        assert info["success"], info.get("failure")
+        first = episode_summary(force, xy, erased)["regions"][0]
+        assert first["returned"] and first["final_erased"] == 1.0
+    finally:
+        e.close()
+    plain = VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 0.0}, **SMALL)
+    try:
+        plain.reset(seed=3)
+        assert not plain._expert.leave_first
+    finally:
+        plain.close()
+    with pytest.raises(VitacError, match="return_share"):
+        VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 2.0}, **SMALL)
+
+
 def test_contact_summary_counts_touching_and_overshoot(tmp_path):
     import json
 

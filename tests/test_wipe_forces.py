@@ -16,8 +16,9 @@ def test_regions_are_told_apart_by_force_band_and_by_whether_the_eraser_came_bac
     assert b["contact_steps"] == {"below": 0, "window": 3, "above": 1} and not b["only_above"]
     assert not b["left_unfinished"] and b["final_erased"] == 1.0
     # back to region 1 at the end: not left for good; a region never touched says so
+    assert not a["returned"] and not b["returned"]
     s = episode_summary(force + [2.0], xy + [r1], erased + [[0.2, 1.0]])
-    assert not s["regions"][0]["left_unfinished"]
+    assert not s["regions"][0]["left_unfinished"] and s["regions"][0]["returned"]
     s = episode_summary([2.0, 7.0], [r2, r2], [[0, 0.5], [0, 0.5]])
     assert s["regions"][0]["never_touched"] and s["regions"][1]["only_above"] is False
 
@@ -31,6 +32,7 @@ def test_demos_and_a_checkpoint_are_reported_side_by_side(tiny_demos, tiny_check
     steps = r["tiny ACT"]["per_episode"][0]["steps"]
     assert steps == 5  # the 4 observations before each action and the final one
     assert "| tiny ACT | 1 |" in (tmp_path / "wipe_forces.md").read_text()
+    assert r["tiny ACT"]["summary"]["episodes_returning_to_a_region"] == 0
     assert main(["--checkpoint", "no-label", "--out", str(tmp_path / "b")]) == 2  # one line, no traceback
     assert "write LABEL=RUN" in capsys.readouterr().err
     assert main(["--out", str(tmp_path / "c")]) == 2 and "give --data" in capsys.readouterr().err

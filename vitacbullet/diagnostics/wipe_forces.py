@@ -4,8 +4,9 @@ to a region it left with ink on it.
 An ink cell goes only under a force inside the erasing window [F_MIN, F_MAX] (tasks/whiteboard_erasing.py).
 So each step with the eraser on the board (board force above CONTACT_N) is put in a band, below the
 window, inside it or above it, and in the region whose centre is nearest the eraser. Per episode:
-the steps per region and band, whether a region was wiped only below or only above the window, and
-whether a region was left unfinished (the eraser moved to the other region and never came back to it).
+the steps per region and band, whether a region was wiped only below or only above the window,
+whether a region was left unfinished (the eraser moved to the other region and never came back to it),
+and whether the eraser came back to a region it had left with ink (what ``return_share`` demos show).
 
     python -m vitacbullet.diagnostics.wipe_forces --data DEMOS [--data …] \\
         [--checkpoint LABEL=RUN …] [--episodes 15] [--seed 0] [--max-steps N] --out DIR
@@ -46,6 +47,9 @@ def episode_summary(force, eraser_xy, erased) -> dict:
         last_here = np.nonzero(mine)[0]
         elsewhere = np.nonzero(on & (region != r))[0]
         final = float(erased[-1, r])
+        # came back: wiped here, worked the other region while ink was left here, then wiped here again
+        away = [i for i in elsewhere if len(last_here) and last_here[0] < i and erased[i, r] < 1.0]
+        returned = bool(away and (last_here > away[0]).any())
         out["regions"].append({
             "contact_steps": counts, "final_erased": round(final, 4),
             "only_below": counts["below"] > 0 and counts["window"] == 0 and counts["above"] == 0,
@@ -53,7 +57,8 @@ def episode_summary(force, eraser_xy, erased) -> dict:
             # left with ink on it: wiped, then the eraser worked the other region and never came back
             "left_unfinished": bool(final < 1.0 and len(last_here) and len(elsewhere)
                                     and elsewhere[-1] > last_here[-1]),
-            "never_touched": int(mine.sum()) == 0})
+            "never_touched": int(mine.sum()) == 0,
+            "returned": returned})
     return out
 
 
@@ -100,6 +105,7 @@ def aggregate(rows: list) -> dict:
     regs = [r for row in rows for r in row["regions"]]
     fails = [row for row in rows if not row["success"]]
     return {"episodes": n, "whole_task": sum(row["success"] for row in rows),
+            "episodes_returning_to_a_region": sum(any(r["returned"] for r in row["regions"]) for row in rows),
             "contact_steps_per_episode": {b: round(sum(r["contact_steps"][b] for r in regs) / max(n, 1), 1)
                                           for b in BANDS},
             "failed_episodes_with_a_region": {
@@ -113,13 +119,14 @@ def write_report(out: Path, results: dict) -> None:
              f"Steps with the eraser on the board (> {CONTACT_N} N), per episode, below / inside / above the "
              f"erasing window [{F_MIN:g}, {F_MAX:g}] N; then, of the failed episodes, how many have a region "
              "wiped only below the window, only above it, left with ink when the eraser moved on for good, or "
-             "never touched.", "",
+             "never touched; and in how many episodes the eraser came back to a region it had left with ink.", "",
              "| source | episodes | whole task | below | window | above | failed: only below | only above | "
-             "left unfinished | never touched |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "left unfinished | never touched | came back |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, r in results.items():
         a, c, f = r["summary"], r["summary"]["contact_steps_per_episode"], r["summary"]["failed_episodes_with_a_region"]
         lines.append(f"| {label} | {a['episodes']} | {a['whole_task']} | {c['below']} | {c['window']} | {c['above']} "
-                     f"| {f['only_below']} | {f['only_above']} | {f['left_unfinished']} | {f['never_touched']} |")
+                     f"| {f['only_below']} | {f['only_above']} | {f['left_unfinished']} | {f['never_touched']} "
+                     f"| {a['episodes_returning_to_a_region']} |")
     (out / "wipe_forces.md").write_text("\n".join(lines) + "\n")
 
 
