@@ -8,6 +8,7 @@ import functools
 import inspect
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -154,3 +155,21 @@ def holds_dir(arg: str, what: str):
                 return fn(*args, **kwargs)
         return call
     return wrap
+
+
+def labeled_runs(items, flag: str = "--checkpoint") -> dict:
+    """``LABEL=RUN`` strings (the diagnostics' ``--checkpoint``) to {label: run}, each run an existing folder."""
+    runs = {}
+    for item in items:
+        label, sep, run = item.partition("=")
+        if not sep or not label or not run:
+            raise VitacError(f"{flag} {item!r}: write LABEL=RUN, e.g. ViTacMotor=runs/whiteboard_erasing/vitacmotor")
+        if not Path(run).exists():
+            raise VitacError(f"{flag} {item!r}: {run} does not exist; give a run or checkpoint folder")
+        runs[label] = run
+    return runs
+
+
+def label_folder(label: str) -> str:
+    """A folder name for a user's label: every character but letters, digits, _ and - becomes _."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", label)

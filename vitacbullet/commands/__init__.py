@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
-from pathlib import Path
 
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import check_input, check_output_dir, check_output_file
@@ -89,21 +87,3 @@ def name_values(items, flag: str, example: str) -> dict:
         if not sep or not name.strip():
             raise VitacError(f"{flag} {item!r}: write NAME=VALUE with a number, e.g. {example}")
     return opts
-
-
-def labeled_runs(items, flag: str = "--checkpoint") -> dict:
-    """``LABEL=RUN`` strings (the diagnostics' ``--checkpoint``) to {label: run}, each run an existing folder."""
-    runs = {}
-    for item in items:
-        label, sep, run = item.partition("=")
-        if not sep or not label or not run:
-            raise VitacError(f"{flag} {item!r}: write LABEL=RUN, e.g. ViTacMotor=runs/whiteboard_erasing/vitacmotor")
-        if not Path(run).exists():
-            raise VitacError(f"{flag} {item!r}: {run} does not exist; give a run or checkpoint folder")
-        runs[label] = run
-    return runs
-
-
-def label_folder(label: str) -> str:
-    """A folder name for a user's label: every character but letters, digits, _ and - becomes _."""
-    return re.sub(r"[^A-Za-z0-9_-]", "_", label)

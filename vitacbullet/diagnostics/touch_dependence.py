@@ -24,13 +24,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from vitacbullet.commands import label_folder, labeled_runs
 from vitacbullet.envs.base import VitacEnv, check_scene_options
 from vitacbullet.envs.torchrl_env import episode_seed
 from vitacbullet.errors import VitacError, run_script
 from vitacbullet.evaluation.executor_check import CPU_ENV, expert_episode
 from vitacbullet.evaluation.rollout import EVAL_BASE, evaluate, summarize
-from vitacbullet.io import exclusive_dir, read_json, write_json_atomic
+from vitacbullet.io import exclusive_dir, label_folder, labeled_runs, read_json, write_json_atomic
 from vitacbullet.tasks import failure_counts, stage_label, task_class
 from vitacbullet.viz import percent_with_ci
 

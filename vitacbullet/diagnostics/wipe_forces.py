@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vitacbullet.commands import label_folder, labeled_runs
 from vitacbullet.data.dataset import load_dataset
 from vitacbullet.errors import VitacError, run_script
-from vitacbullet.io import write_json_atomic
+from vitacbullet.io import label_folder, labeled_runs, write_json_atomic
 from vitacbullet.tasks.whiteboard_erasing import BOARD_XY, F_MAX, F_MIN, REGIONS
 
 CONTACT_N = 0.05  # N: the eraser is on the board
