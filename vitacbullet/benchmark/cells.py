@@ -217,6 +217,7 @@ class Benchmark:
             raise VitacError(f"{made[0].parent} is a finished evaluation of {path}, but that training's cell.json "
                              "is missing, so a new training would put another policy's episodes in its rows; "
                              "restore the cell.json (for results/benchmark_r4, from git) or move the evaluations away")
+        fn = run
         if seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
             # a later training seed trains for the steps the first one's budget set, so the spread between
             # seeds is the seeds' alone, not also the machine's load during two budget probes
@@ -229,9 +230,9 @@ class Benchmark:
                 rec = run(p, steps=steps)
                 rec["budget"] = {"seconds": self.budget_s, "steps_from": f"{task}/{method}"}
                 return rec
+            fn = run_seed
 
-            self._cell(path, run_seed, task)
-        self._cell(path, run, task)
+        self._cell(path, fn, task)
         return path
 
     def _retrain(self, path: Path, run, task: str) -> None:
@@ -248,14 +249,15 @@ class Benchmark:
         if not isinstance(old.get("steps_done"), int):
             raise VitacError(f"training cell {path} has no checkpoint and its cell.json records no steps_done to "
                              "retrain it for; move the cell (and its evaluations) away to train it anew")
+        want = old.get("val") or {}
+        if not want:
+            raise VitacError(f"training cell {path} has no checkpoint and its cell.json records no validation loss to "
+                             "check a retraining against; move the cell (and its evaluations) away to train it anew")
         tmp = path.with_name(path.name + ".retrain")
         print(f"{path}: checkpoint missing; retraining its recorded {old['steps_done']} steps in {tmp}")
         t = time.time()
         new = run(tmp, steps=old["steps_done"])
-        want, got = old.get("val") or {}, new.get("val") or {}
-        if not want:
-            raise VitacError(f"training cell {path} has no checkpoint and its cell.json records no validation loss to "
-                             "check a retraining against; move the cell (and its evaluations) away to train it anew")
+        got = new.get("val") or {}
         differ = {k: (want[k], got.get(k)) for k in want
                   if got.get(k) is None or abs(got[k] - want[k]) > 1e-6 * max(1.0, abs(want[k]))}
         if differ:

@@ -43,19 +43,18 @@ def episode_summary(force, eraser_xy, erased) -> dict:
     for r in range(len(CENTRES)):
         mine = on & (region == r)
         counts = {b: int((mine & (band == i)).sum()) for i, b in enumerate(BANDS)}
-        last_here = np.nonzero(mine)[0]
+        here = np.nonzero(mine)[0]
         elsewhere = np.nonzero(on & (region != r))[0]
         final = float(erased[-1, r])
         # came back: wiped here, worked the other region while ink was left here, then wiped here again
-        away = [i for i in elsewhere if len(last_here) and last_here[0] < i and erased[i, r] < 1.0]
-        returned = bool(away and (last_here > away[0]).any())
+        away = elsewhere[(elsewhere > here[0]) & (erased[elsewhere, r] < 1.0)] if len(here) else elsewhere[:0]
+        returned = bool(len(away) and (here > away[0]).any())
         out["regions"].append({
             "contact_steps": counts, "final_erased": round(final, 4),
             "only_below": counts["below"] > 0 and counts["window"] == 0 and counts["above"] == 0,
             "only_above": counts["above"] > 0 and counts["window"] == 0,
             # left with ink on it: wiped, then the eraser worked the other region and never came back
-            "left_unfinished": bool(final < 1.0 and len(last_here) and len(elsewhere)
-                                    and elsewhere[-1] > last_here[-1]),
+            "left_unfinished": bool(final < 1.0 and len(here) and len(elsewhere) and elsewhere[-1] > here[-1]),
             "never_touched": int(mine.sum()) == 0,
             "returned": returned})
     return out
