@@ -215,7 +215,9 @@ class WhiteboardErasing(Task):
         region after one stroke, with a row of ink on it, wipes the second region, and then comes back to
         wipe what it sees left on the first. The policies' commonest loss is that state, a region left
         with ink (``diagnostics.wipe_forces``), which the default expert never reaches, so its demos never
-        show the way back."""
+        show the way back. The leaving itself is staged, not taught: its actions carry ``action_valid =
+        False``, which the dataset keeps and training masks out of the loss, so the demos show the way back
+        from that state without also showing the way into it as something to do."""
         return _EraserExpert(self, rng, blind, return_share)
 
 
@@ -246,6 +248,7 @@ class _EraserExpert:
         self.mover = Mover(task.arm, rng, speed=0.22 * self.speed, force_gain=FORCE_GAIN)
         # drawn only when asked for, so that at 0 every later draw is revision 2's
         self.leave_first = return_share > 0 and float(rng.uniform()) < return_share
+        self.action_valid = True  # False while the expert stages an error (the early leaving): not a label
         self.plan = self._plan()
 
     def _force(self) -> float:
@@ -260,9 +263,12 @@ class _EraserExpert:
         """A point ``height`` above the nominal (untilted, unshifted) board surface."""
         return np.array([BOARD_XY[0] + local_xy[0], BOARD_XY[1] + local_xy[1], 2 * BOARD_HALF[2] + height])
 
-    def _stroke(self, x0, x1, y):
+    def _stroke(self, x0, x1, y, staged: bool = False):
+        """One pressed stroke; ``staged``: its approach is the early leaving (see ``action_valid``)."""
         above = self._board_point((x0, y), APPROACH)
+        self.action_valid = not staged
         yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
+        self.action_valid = True
         yield from self.mover.press(above, 0.0, self._force, self.f_target,
                                     fast=APPROACH - SURFACE_RISE - 0.002)
         yield from self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, self.f_target,
@@ -294,7 +300,7 @@ class _EraserExpert:
                 dy += self.rng.normal(0, 0.002)
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
                 if not (left_early and k == 1):
-                    yield from self._stroke(x0, x1, ry + dy)
+                    yield from self._stroke(x0, x1, ry + dy, staged=self.leave_first and r == 1 and k == 0)
             if not left_early:
                 yield from self._rewipe(r)
         if self.leave_first:

@@ -107,6 +107,15 @@ def test_loss_ignores_padded_entries_and_kl_is_summed(small):
                                   batch["action_is_pad"])
     kl = sum(-0.5 * (1 + lv - m ** 2 - lv.exp()).sum() for m, lv in zip(mu, logvar)) / len(mu)
     torch.testing.assert_close(l_a["kl"], kl)
+    # a label a demo marks as not to imitate (action_valid False) is masked like padding
+    valid = torch.ones(td.batch_size[0], dtype=torch.bool)
+    valid[1::3] = False
+    chunk_v, pad_v = action_chunks(td["action"].clone(), td["episode"].clone(), p.cfg.chunk_size, valid=valid)
+    assert (pad_v & ~pad).any() and not (pad & ~pad_v).any()
+    batch["action_chunk"], batch["action_is_pad"] = chunk_v[idx].clone(), pad_v[idx]
+    l_c = p.loss(batch)
+    batch["action_chunk"][pad_v[idx]] = -1e3
+    torch.testing.assert_close(l_c["loss_l1"], p.loss(batch)["loss_l1"])
 
 
 def test_relative_action_frame(small, one_episode, tmp_path):

@@ -76,6 +76,11 @@ def test_chunks_pad_at_episode_ends_without_spilling():
     chunk, is_pad = action_chunks(action, episode, chunk=3, offset=-1)
     assert chunk[3, :, 0].tolist() == [3, 3, 4] and is_pad[3].tolist() == [True, False, False]
     assert history_index(episode, 2)[3].tolist() == [3, 3] and history_index(episode, 2)[4].tolist() == [3, 4]
+    # action_valid: a step whose action is no label is masked wherever a chunk reaches it, value kept
+    valid = torch.tensor([True, True, True, True, False, False, True])
+    chunk, is_pad = action_chunks(action, episode, chunk=3, valid=valid)
+    assert chunk[3, :, 0].tolist() == [3, 4, 5] and is_pad[3].tolist() == [False, True, True]
+    assert is_pad[5].tolist() == [True, False, True] and is_pad[0].tolist() == [False, False, False]
 
 
 def test_split_is_by_whole_episodes(ds):

@@ -188,6 +188,22 @@ def test_dp_reproduces_both_modes_where_a_regressor_averages():
     assert reg(torch.zeros(1, 1)).abs().max() < 0.25
 
 
+def test_dp_edge_pads_both_ends_with_the_nearest_valid_action():
+    """A chunk padded before the episode's start (the past offset) or after its end trains on the nearest
+    valid action there, whatever the padded slots hold."""
+    policy = toy_policy(horizon=4)
+    chunk = torch.tensor([[9.0, 0.1, 0.2, 0.3], [0.1, 0.2, 0.3, 9.0]])[..., None]
+    pad = torch.tensor([[True, False, False, False], [False, False, False, True]])
+    batch = TensorDict({"proprio": torch.zeros(2, 1, 1), "action_chunk": chunk, "action_is_pad": pad}, [2])
+    filled = chunk.clone()
+    filled[0, 0], filled[1, 3] = 0.1, 0.3
+    losses = []
+    for c, p in ((chunk, pad), (filled, torch.zeros_like(pad))):
+        torch.manual_seed(0)
+        losses.append(policy.loss(batch.clone().set("action_chunk", c).set("action_is_pad", p))["loss_diffusion"])
+    torch.testing.assert_close(losses[0], losses[1])
+
+
 def test_dp_overfits_one_synthetic_episode(tmp_path):
     """Two cameras + proprio, observation horizon 2, through the loader's sampler; DDIM-10 samples.
 

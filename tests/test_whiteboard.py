@@ -161,23 +161,35 @@ def test_return_share_demos_leave_the_first_region_with_ink_and_come_back_for_it
     try:
         obs, info = e.reset(seed=3)
         assert e._expert.leave_first
-        force, xy, erased = [], [], []
+        force, xy, erased, valid = [], [], [], [info["privileged"]["expert_action_valid"]]
         for _ in range(e.max_steps):
             obs, _, term, trunc, info = e.step(info["privileged"]["expert_action"])
             p = info["privileged"]
             force.append(p["board_force"]), xy.append(p["eraser_pose"][:2])
             erased.append([p["erased_region_1"], p["erased_region_2"]])
+            valid.append(p["expert_action_valid"])  # of the action the next step takes
             if term or trunc:
                 break
         assert info["success"], info.get("failure")
         first = episode_summary(force, xy, erased)["regions"][0]
         assert first["returned"] and first["final_erased"] == 1.0
+        # the staged leaving is one unbroken run of steps, no label: it starts with region 0's ink still
+        # there, with the eraser off the board, and ends before the first press on region 1
+        staged = np.flatnonzero(~np.array(valid[:-1]))
+        assert len(staged) > 5 and np.all(np.diff(staged) == 1), staged
+        a, b = staged[0], staged[-1]
+        erased = np.array(erased)
+        assert erased[a - 1, 0] < 1.0 and erased[b, 1] == 0.0 and force[a - 1] == 0.0
+        assert np.linalg.norm(np.asarray(xy)[b] - np.asarray(xy)[a - 1]) > 0.05, "it moves across to region 1"
     finally:
         e.close()
     plain = VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 0.0}, **SMALL)
     try:
-        plain.reset(seed=3)
+        obs, info = plain.reset(seed=3)
         assert not plain._expert.leave_first
+        for _ in range(120):  # at 0 every label is one to imitate
+            assert info["privileged"]["expert_action_valid"]
+            obs, _, term, trunc, info = plain.step(info["privileged"]["expert_action"])
     finally:
         plain.close()
     with pytest.raises(VitacError, match="return_share"):

@@ -329,12 +329,18 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         b = actions.shape[0]
         if "action_is_pad" in batch.keys():
             is_pad = batch["action_is_pad"][:, :cfg.horizon].bool()
-            # Padding is a suffix: repeat the last valid action (the reference's edge padding).
-            last = ((~is_pad).sum(1) - 1).clamp_min(0)
-            edge = actions[torch.arange(b), last][:, None].expand_as(actions)
-            actions = torch.where(is_pad[..., None], edge, actions)
+            # Steps past the last valid one repeat it, and steps before the first repeat that (the
+            # reference's edge padding); masked steps between valid ones (labels a demo marks as not to
+            # imitate) keep their recorded values, a trajectory to denoise, just not a target.
+            pos = torch.arange(actions.shape[1], device=actions.device).expand(b, -1)
+            last = torch.where(is_pad, -1, pos).amax(1).clamp_min(0)
+            first = torch.where(is_pad, actions.shape[1], pos).amin(1).clamp_max(actions.shape[1] - 1)
+            rows = torch.arange(b, device=actions.device)
+            edge = (pos > last[:, None]) | (pos < first[:, None])
+            actions = torch.where((pos > last[:, None])[..., None], actions[rows, last][:, None], actions)
+            actions = torch.where((pos < first[:, None])[..., None], actions[rows, first][:, None], actions)
         else:
-            is_pad = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
+            is_pad = edge = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
         x0 = self.action_norm(actions)
         cond = self.model.encode(self._encoder_inputs(self.batch_history(batch), "batch", train=self.training))
         # Drawn from the CPU generator (then moved): train_state.pt saves that one, so --resume is bit-exact
@@ -343,8 +349,10 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
         t = self.schedule.sample_timesteps(b).to(x0.device)
         pred = self.model.denoise(self.schedule.add_noise(x0, noise, t), t, cond)
         err = F.mse_loss(pred, self.schedule.training_target(x0, noise), reduction="none")
-        if cfg.mask_padding:
-            valid = (~is_pad)[..., None].float()
+        # mask_padding leaves every padded step out of the loss; without it (the reference) the edge
+        # padding is a target, but a masked step between valid ones never is
+        valid = (~is_pad if cfg.mask_padding else ~(is_pad & ~edge))[..., None].float()
+        if cfg.mask_padding or not bool(valid.all()):
             loss = (err * valid).sum() / (valid.sum() * err.shape[-1]).clamp_min(1)
         else:
             loss = err.mean()

@@ -153,17 +153,27 @@ def split_by_episode(td: TensorDict, val_fraction: float = 0.1) -> tuple[TensorD
     return td[:first_val], td[first_val:]
 
 
-def action_chunks(action: torch.Tensor, episode: torch.Tensor, chunk: int, offset: int = 0):
-    """``chunk[t, i] = action[t + offset + i]`` within t's episode; ``is_pad`` marks steps outside it.
+def action_chunks(action: torch.Tensor, episode: torch.Tensor, chunk: int, offset: int = 0,
+                  valid: torch.Tensor | None = None):
+    """``chunk[t, i] = action[t + offset + i]`` within t's episode; ``is_pad`` marks steps outside it, and
+    with ``valid`` (a dataset's ``action_valid``) also the steps whose action is no label to imitate.
 
-    Padded entries repeat the nearest valid action (their value never reaches the loss: they are masked).
-    A negative ``offset`` gives past actions (Diffusion Policy predicts from t − n_obs + 1).
+    Padded entries outside the episode repeat the nearest valid action (their value never reaches the loss:
+    they are masked). A negative ``offset`` gives past actions (Diffusion Policy predicts from t − n_obs + 1).
     """
     start, end = episode_bounds(episode)
     idx = torch.arange(action.shape[0])[:, None] + offset + torch.arange(chunk)[None, :]
     is_pad = (idx < start[:, None]) | (idx >= end[:, None])
     idx = torch.maximum(torch.minimum(idx, end[:, None] - 1), start[:, None])
+    if valid is not None:
+        is_pad = is_pad | ~valid.bool().reshape(-1)[idx]
     return action[idx], is_pad
+
+
+def _chunks(td: TensorDict, spec: "BatchSpec"):
+    """``action_chunks`` of a dataset, masked by its ``action_valid`` where it records one."""
+    valid = td.get("action_valid").clone() if "action_valid" in td.keys() else None
+    return action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset, valid)
 
 
 def history_index(episode: torch.Tensor, horizon: int) -> torch.Tensor:
@@ -224,7 +234,7 @@ class ChunkSampler:
                              "needs; re-record the dataset (`vitacbullet demos`, with --flows for the cumulative "
                              "tactile representation) or choose another policy/option")
         self.spec, self.td = spec, td
-        chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset)
+        chunk, is_pad = _chunks(td, spec)
         store = td.select(*spec.obs_keys, "action", "episode", "step")  # memmap views, no copy
         store = store.clone(recurse=False)
         store.set("action_chunk", chunk)
@@ -253,7 +263,7 @@ def fixed_batches(td: TensorDict, spec: BatchSpec, batch_size: int, max_batches:
     n = td.batch_size[0]
     count = min(n, batch_size * max_batches)
     idx = torch.linspace(0, n - 1, count).round().long().unique()
-    chunk, is_pad = action_chunks(td["action"].clone(), td["episode"].clone(), spec.chunk_size, spec.action_offset)
+    chunk, is_pad = _chunks(td, spec)
     if spec.obs_horizon > 1:
         hidx = history_index(td["episode"].clone(), spec.obs_horizon)
     starts = episode_bounds(td["episode"].clone())[0] if spec.ref_keys else None

@@ -294,6 +294,7 @@ def write_attempt(out, task: str, seed: int, flows: bool, ep: TensorDict) -> dic
             frames[k] = ep[k].clone()
         frames["proprio"] = ep["proprio"].clone()
         frames["action"] = ep["action"].clone()
+        frames["action_valid"] = ep["privileged", "expert_action_valid"].clone()  # a label to imitate
         frames["step"] = torch.arange(ep.shape[0], dtype=torch.int64)
         for pad in ep["tactile"].keys():
             res = tmc_episode(ep["tactile", pad].numpy(), flows=flows)
@@ -304,7 +305,7 @@ def write_attempt(out, task: str, seed: int, flows: bool, ep: TensorDict) -> dic
         # stage flags reached after each action, and small ground truth for analysis
         frames["stage"] = ep["next", "stage"].clone()
         priv = ep["next", "privileged"]
-        frames["privileged"] = priv.select(*[k for k in priv.keys() if k != "expert_action"
+        frames["privileged"] = priv.select(*[k for k in priv.keys() if not k.startswith("expert_action")
                                              and priv[k][0].numel() <= KEEP_PRIVILEGED_MAX]).clone()
         final = out / "episodes" / f"{attempt:06d}"
         tmp = out / "episodes" / f".tmp-{attempt:06d}-{os.getpid()}"

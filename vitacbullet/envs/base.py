@@ -4,7 +4,8 @@ Observations follow the key schema (vitacbullet.schema) as a nested Dict:
 ``{"pixels": {cam: uint8 H×W×3}, "tactile": {pad: uint8 h×w×3}, "proprio": float32 P}``.
 Ground truth goes to ``info`` only: ``info["stage"]``, ``info["success"]``, ``info["failure"]`` and
 ``info["privileged"]`` (forces, contact state, marker displacement, object poses and, with
-``expert=True``, the scripted expert's next action as ``expert_action``).
+``expert=True``, the scripted expert's next action as ``expert_action`` and whether it is a label to
+imitate as ``expert_action_valid``).
 """
 from __future__ import annotations
 
@@ -190,6 +191,8 @@ class VitacEnv(gym.Env):
             priv[f"marker_disp_{pad}"] = np.asarray(out["marker_disp"], np.float32)
         if self._expert is not None:
             priv["expert_action"] = np.asarray(self._expert(), np.float32)
+            # False where the expert stages an error for the demos to recover from: not a training label
+            priv["expert_action_valid"] = bool(getattr(self._expert, "action_valid", True))
         return {"stage": dict(ev["stages"]), "success": bool(ev["success"]), "failure": ev["failure"] or "",
                 "privileged": priv}
 
