@@ -10,7 +10,9 @@ preset's equal budget (30 minutes at ``cpu``), evaluated on the same 15 episodes
 
 The demos of every k start from the same seed, so the k = 2 demos hold the k = 1 demos and as many
 again. ``--base BENCH`` takes the k = 1 points from an existing benchmark of the default counts (Table
-1's), which it reads and never runs.
+1's), which it reads and never runs; the other counts then train for the steps of BENCH's same cells
+(``benchmark --steps-from BENCH``), so that the points differ in their demos alone even where this
+machine's step time would buy other step counts from the same budget.
 
     python -m studies.demo_count --out results/demo_count [--tasks …] [--methods vitacmotor act]
         [--multiples 1 2 4] [--base BENCH] [--jobs 2] [--run]
@@ -60,6 +62,7 @@ def demo_count(out, tasks=ABLATION_TASKS, methods=("vitacmotor", "act"), multipl
             if run and not (base is not None and k == 1):
                 Benchmark(d, preset=preset, episodes=episodes, tasks=[task], methods=list(methods), tables=["table1"],
                           resume=True, steps=steps, demo_episodes=None if k == 1 else n, max_steps=max_steps,
+                          steps_from=base if base is not None and steps is None else None,
                           jobs=jobs, progress=progress).run()
             for m in methods:
                 rows.append(_row(d, task, m, k, n))
@@ -137,7 +140,8 @@ def main(argv=None) -> int:
     p.add_argument("--tasks", nargs="+", default=list(ABLATION_TASKS))
     p.add_argument("--methods", nargs="+", default=["vitacmotor", "act"], help=f"of: {', '.join(METHODS)}")
     p.add_argument("--multiples", type=int, nargs="+", default=[1, 2, 4])
-    p.add_argument("--base", default=None, help="a benchmark of the default counts whose cells are the k = 1 points")
+    p.add_argument("--base", default=None, help="a benchmark of the default counts whose cells are the k = 1 points "
+                   "(the other counts train for its cells' steps)")
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--run", action="store_true", help="run the benchmarks not finished (else only report)")
     p.add_argument("--no-progress", action="store_true")

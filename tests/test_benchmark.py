@@ -292,3 +292,23 @@ def test_a_second_training_seed_trains_for_the_first_seeds_budgeted_steps(tmp_pa
     assert second["budget"] == {"seconds": 0.6, "steps_from": "whiteboard_erasing/act"}
     assert rep["trainings"]["whiteboard_erasing/act-seed1"]["steps_from"] == "whiteboard_erasing/act"
     assert "A second training seed trains for its first seed's steps" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_steps_from_trains_each_cell_for_another_benchmarks_steps(tmp_path):
+    """--steps-from BENCH: each training trains for the steps BENCH's same cell did (its budget's, here),
+    not for a budget of its own; a cell BENCH lacks, a BENCH that is none and a second length are refused."""
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=2,
+              tables=["table1"], max_steps=2, progress=False)
+    Benchmark(tmp_path / "a", budget_minutes=0.01, **kw).run()
+    want = json.loads((tmp_path / "a" / "runs" / "whiteboard_erasing" / "act" / "cell.json").read_text())["result"]
+    rep = Benchmark(tmp_path / "b", steps_from=tmp_path / "a", **kw).run()
+    got = json.loads((tmp_path / "b" / "runs" / "whiteboard_erasing" / "act" / "cell.json").read_text())["result"]
+    assert got["steps_done"] == want["steps_done"] and "step_seconds" not in got["budget"]
+    assert rep["trainings"]["whiteboard_erasing/act"]["from_benchmark"] == str(tmp_path / "a")
+    assert f"the same training of benchmark `{tmp_path / 'a'}` did" in (tmp_path / "b" / "benchmark.md").read_text()
+    with pytest.raises(VitacError, match="no finished training"):
+        Benchmark(tmp_path / "c", steps_from=tmp_path / "a", **dict(kw, methods=["vitacmotor"])).run()
+    with pytest.raises(VitacError, match="holds no benchmark"):
+        Benchmark(tmp_path / "d", steps_from=tmp_path / "nothing", **kw)
+    with pytest.raises(VitacError, match="give one of them"):
+        Benchmark(tmp_path / "e", steps_from=tmp_path / "a", steps=3, **kw)

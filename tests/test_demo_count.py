@@ -23,6 +23,9 @@ def test_demo_count_runs_each_multiple_and_reads_a_base(tmp_path):
     # a base benchmark gives the k = 1 point, read and not run; a missing multiple is reported as not run
     base = tmp_path / "study" / "whiteboard_erasing-x1"
     r2 = demo_count(tmp_path / "report", multiples=(1, 3), base=base, **kw)
+    # with a base and no --steps, the other counts train for the base's steps, not a budget of their own
+    r3 = demo_count(tmp_path / "equal", multiples=(1, 2), base=base, run=True, **dict(kw, steps=None))
+    assert r3["rows"][1]["finished"] and r3["rows"][1]["steps"] == r2["rows"][0]["steps"] == 2
     assert r2["rows"][0]["finished"] and r2["rows"][0]["folder"] == str(base)
     assert r2["rows"][1] == {**r2["rows"][1], "finished": False, "demos": 6}
     assert json.loads((tmp_path / "report" / "demo_count.json").read_text())["base"] == str(base)

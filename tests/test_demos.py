@@ -29,6 +29,9 @@ def test_dataset_follows_the_contract(recorded):
                 ("stage", "whole_task")]:
         assert key in td.keys(True), key
     assert td["tmc", "left"].dtype == torch.float32 and td["tmc", "left"].shape[1:] == (18, 24)
+    # every default demo's label is one to imitate; the flag is no observation and no privileged entry
+    assert td["action_valid"].dtype == torch.bool and bool(td["action_valid"].all())
+    assert "action_valid" not in meta["obs_keys"] and not any(k.startswith("expert_action") for k in td["privileged"].keys())
     # only successful episodes are kept: the last frame of each episode reached the whole task
     for e in (0, 1):
         m = td["episode"] == e

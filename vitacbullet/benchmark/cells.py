@@ -62,10 +62,16 @@ class Benchmark:
                  progress: bool = True, demo_episodes: int | None = None, max_steps: int | None = None,
                  jobs: int = 1, expert_options: dict | None = None, budget_minutes: float | None = None,
                  report_only: bool = False, select: tuple | None = None, device: str = "cpu",
-                 backend: str = "local", address: str | None = None):
+                 backend: str = "local", address: str | None = None, steps_from=None):
         check_choice("preset", preset, DEMO_SETTINGS)
-        if steps is not None and budget_minutes is not None:
-            raise VitacError("--steps and --budget-minutes both set the trainings' length; give one of them")
+        if sum(x is not None for x in (steps, budget_minutes, steps_from)) > 1:
+            raise VitacError("--steps, --budget-minutes and --steps-from each set the trainings' length; give one of them")
+        # each training trains for the steps the same cell of another benchmark did: equal training on any
+        # machine (a time budget buys other step counts on other CPUs or under load)
+        self.steps_from = None if steps_from is None else Path(steps_from)
+        if self.steps_from is not None and not (self.steps_from / "settings.json").exists():
+            raise VitacError(f"--steps-from {steps_from} holds no benchmark (no settings.json); give a "
+                             "`vitacbullet benchmark` --out whose training cells are finished")
         if int(jobs) < 1 or int(workers) < 1:
             raise VitacError("--jobs and --workers must be at least 1")
         # torch threads per training cell, set explicitly: the thread count changes a run's numerics,
@@ -76,7 +82,7 @@ class Benchmark:
         self.out, self.preset, self.episodes, self.steps = Path(out), preset, int(episodes), steps
         self.workers, self.seed, self.progress, self.max_steps = workers, seed, progress, max_steps
         self.demo_episodes = demo_episodes
-        self.budget_s = (None if steps is not None else
+        self.budget_s = (None if steps is not None or steps_from is not None else
                          60.0 * budget_minutes if budget_minutes is not None else TRAIN_BUDGET_S[preset])
         self.report_only = bool(report_only)
         self.device = resolve_device(device)  # trainings and evaluations; outcomes can differ by device
@@ -101,6 +107,8 @@ class Benchmark:
             settings["device"] = self.device
         if self.select is not None:  # only when set, so that benchmarks from before the option still resume
             settings["select"] = {"every": self.select[0], "episodes": self.select[1]}
+        if self.steps_from is not None:  # only when set, so that benchmarks from before the option still resume
+            settings["steps_from"] = str(self.steps_from)
         if self.report_only:  # it only reads finished cells, whatever settings made them (each records its own)
             return
         if (self.out / "settings.json").exists():
@@ -218,7 +226,19 @@ class Benchmark:
                              "is missing, so a new training would put another policy's episodes in its rows; "
                              "restore the cell.json (for results/benchmark_r4, from git) or move the evaluations away")
         fn = run
-        if seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
+        if self.steps_from is not None and not (path / "cell.json").exists():
+            src = self.steps_from / "runs" / task / path.name / "cell.json"
+            if not src.exists():
+                raise VitacError(f"--steps-from {self.steps_from} has no finished training {src.parent} to take "
+                                 f"{path.name}'s steps from; finish it there or drop --steps-from")
+            steps_src = _finished_cell(src, task)["result"]["steps_done"]
+
+            def run_from(p):
+                rec = run(p, steps=steps_src)
+                rec["budget"] = {"steps_from": str(src.parent), "from_benchmark": str(self.steps_from)}
+                return rec
+            fn = run_from
+        elif seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
             # a later training seed trains for the steps the first one's budget set, so the spread between
             # seeds is the seeds' alone, not also the machine's load during two budget probes
             first = self.train_dir(task, method, 0) / "cell.json"
@@ -419,8 +439,8 @@ class Benchmark:
                 trainings[str(self.train_dir(task, method, seed).relative_to(self.out / "runs"))] = {"steps": res.get("steps_done"),
                                                   "budget_s": (res.get("budget") or {}).get("seconds"),
                                                   "best_step": res.get("best_step"),
-                                                  **({"steps_from": res["budget"]["steps_from"]}
-                                                     if "steps_from" in (res.get("budget") or {}) else {})}
+                                                  **{k: res["budget"][k] for k in ("steps_from", "from_benchmark")
+                                                     if k in (res.get("budget") or {})}}
         rep["trainings"] = trainings
         demos = {}
         for d in sorted((self.out / "demos").glob("*/cell.json")):

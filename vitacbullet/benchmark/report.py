@@ -87,7 +87,11 @@ def _training_caption(report: dict) -> str:
     if not cells:
         return ""
     budgets = {c["budget_s"] for c in cells}
-    if budgets == {None}:
+    sources = {c.get("from_benchmark") for c in cells}
+    if len(sources) == 1 and None not in sources:
+        text = (f" Trainings: each trains for the steps the same training of benchmark `{sources.pop()}` did "
+                "(--steps-from; benchmark.json, `trainings`).")
+    elif budgets == {None}:
         text = " Trainings: a fixed step count per method (the preset's or --steps), not an equal cost."
     elif None in budgets or len(budgets) > 1:
         text = " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."

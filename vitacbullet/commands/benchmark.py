@@ -25,6 +25,9 @@ def add_arguments(p):
                    help="minutes of optimizer steps per training cell, each method's steps set from its own "
                         "measured step time (default: 30 at the cpu preset; none at tiny and paper)")
     p.add_argument("--demo-episodes", type=positive_int, default=None, help="demos per task (default: the paper's counts)")
+    p.add_argument("--steps-from", default=None, metavar="BENCH",
+                   help="each training trains for the steps the same training cell of benchmark BENCH did (equal "
+                        "training to BENCH's on any machine, where a time budget buys other step counts)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length limit")
     p.add_argument("--workers", type=positive_int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
     p.add_argument("--jobs", type=positive_int, default=1,
@@ -56,7 +59,7 @@ def run(args) -> int:
                   tables=args.tables, resume=args.resume or args.report_only, steps=args.steps, workers=args.workers,
                   seed=args.seed, jobs=args.jobs, expert_options=parse_expert_options(args.expert_option),
                   progress=not args.no_progress, demo_episodes=args.demo_episodes, max_steps=args.max_steps,
-                  budget_minutes=args.budget_minutes, report_only=args.report_only, select=select, device=args.device,
+                  budget_minutes=args.budget_minutes, steps_from=args.steps_from, report_only=args.report_only, select=select, device=args.device,
                   backend=args.backend, address=args.address)
     b.run()
     print((args.out / "benchmark.md").read_text())

@@ -263,7 +263,7 @@ class DemoRecorder:
             "obs_keys": sorted("/".join(k) if isinstance(k, tuple) else k
                                for k in data.keys(True, True) if not (isinstance(k, tuple) and k[0] in
                                                                        ("privileged", "stage"))
-                               and k not in ("action", "episode", "step")),
+                               and k not in ("action", "action_valid", "episode", "step")),
             "flows": self.flows,
             "action_noise": self.env_kwargs.get("action_noise", 0.0),  # DART noise on executed actions (rad)
             "expert_options": self.env_kwargs.get("expert_options", {}),  # the task expert's own settings
