@@ -174,7 +174,7 @@ def test_training_cells_get_an_equal_time_budget(tmp_path):
         bm.TRAIN_BUDGET_S["cpu"] == 1800
     assert json.loads((tmp_path / "a" / "settings.json").read_text())["train_budget_s"] == 1800
     assert Benchmark(tmp_path / "b", preset="cpu", steps=10, tasks=["whiteboard_erasing"]).budget_s is None
-    with pytest.raises(VitacError, match="--steps and --budget-minutes"):
+    with pytest.raises(VitacError, match="--steps, --budget-minutes and --steps-from"):
         Benchmark(tmp_path / "c", preset="cpu", steps=10, budget_minutes=5)
     kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=1,
               tables=["table1"], max_steps=3, progress=False)

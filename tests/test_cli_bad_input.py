@@ -61,7 +61,7 @@ CASES = {
     "benchmark-episodes-0": (BENCHMARK + ["--episodes", "0"], "--episodes"),
     "benchmark-steps-0": (BENCHMARK + ["--steps", "0"], "--steps"),
     "benchmark-budget-nan": (BENCHMARK + ["--budget-minutes", "nan"], "--budget-minutes"),
-    "benchmark-budget-and-steps": (BENCHMARK + ["--budget-minutes", "5", "--steps", "10"], "--steps and --budget-minutes"),
+    "benchmark-budget-and-steps": (BENCHMARK + ["--budget-minutes", "5", "--steps", "10"], "--steps, --budget-minutes and --steps-from"),
     "benchmark-demo-episodes-0": (BENCHMARK + ["--demo-episodes", "0"], "--demo-episodes"),
     "benchmark-max-steps-neg": (BENCHMARK + ["--max-steps", "-5"], "--max-steps"),
     "benchmark-workers-0": (BENCHMARK + ["--workers", "0"], "--workers"),
