@@ -336,9 +336,10 @@ class DiffusionPolicyBase(ChunkPolicy, Policy):
             last = torch.where(is_pad, -1, pos).amax(1).clamp_min(0)
             first = torch.where(is_pad, actions.shape[1], pos).amin(1).clamp_max(actions.shape[1] - 1)
             rows = torch.arange(b, device=actions.device)
-            edge = (pos > last[:, None]) | (pos < first[:, None])
-            actions = torch.where((pos > last[:, None])[..., None], actions[rows, last][:, None], actions)
-            actions = torch.where((pos < first[:, None])[..., None], actions[rows, first][:, None], actions)
+            after, before = pos > last[:, None], pos < first[:, None]
+            actions = torch.where(after[..., None], actions[rows, last][:, None], actions)
+            actions = torch.where(before[..., None], actions[rows, first][:, None], actions)
+            edge = after | before
         else:
             is_pad = edge = torch.zeros(actions.shape[:2], dtype=torch.bool, device=actions.device)
         x0 = self.action_norm(actions)

@@ -225,34 +225,27 @@ class Benchmark:
             raise VitacError(f"{made[0].parent} is a finished evaluation of {path}, but that training's cell.json "
                              "is missing, so a new training would put another policy's episodes in its rows; "
                              "restore the cell.json (for results/benchmark_r4, from git) or move the evaluations away")
-        fn = run
+        fixed = None  # (steps, budget record) where this cell's steps come from a finished one
         if self.steps_from is not None and not (path / "cell.json").exists():
             src = self.steps_from / "runs" / task / path.name / "cell.json"
             if not src.exists():
                 raise VitacError(f"--steps-from {self.steps_from} has no finished training {src.parent} to take "
                                  f"{path.name}'s steps from; finish it there or drop --steps-from")
-            steps_src = _finished_cell(src, task)["result"]["steps_done"]
-
-            def run_from(p):
-                rec = run(p, steps=steps_src)
-                rec["budget"] = {"steps_from": str(src.parent), "from_benchmark": str(self.steps_from)}
-                return rec
-            fn = run_from
+            fixed = (_finished_cell(src, task)["result"]["steps_done"],
+                     {"steps_from": str(src.parent), "from_benchmark": str(self.steps_from)})
         elif seed and self.steps is None and self.budget_s is not None and not (path / "cell.json").exists():
             # a later training seed trains for the steps the first one's budget set, so the spread between
             # seeds is the seeds' alone, not also the machine's load during two budget probes
             first = self.train_dir(task, method, 0) / "cell.json"
             if not first.exists():
                 self.train(task, method, 0)
-            steps = _finished_cell(first, task)["result"]["steps_done"]
+            fixed = (_finished_cell(first, task)["result"]["steps_done"],
+                     {"seconds": self.budget_s, "steps_from": f"{task}/{method}"})
 
-            def run_seed(p):
-                rec = run(p, steps=steps)
-                rec["budget"] = {"seconds": self.budget_s, "steps_from": f"{task}/{method}"}
-                return rec
-            fn = run_seed
+        def run_fixed(p):
+            return {**run(p, steps=fixed[0]), "budget": fixed[1]}
 
-        self._cell(path, fn, task)
+        self._cell(path, run if fixed is None else run_fixed, task)
         return path
 
     def _retrain(self, path: Path, run, task: str) -> None:
@@ -436,11 +429,10 @@ class Benchmark:
             marker = self.train_dir(task, method, seed) / "cell.json"
             if marker.exists():
                 res = read_json(marker, "benchmark cell")["result"]
-                trainings[str(self.train_dir(task, method, seed).relative_to(self.out / "runs"))] = {"steps": res.get("steps_done"),
-                                                  "budget_s": (res.get("budget") or {}).get("seconds"),
-                                                  "best_step": res.get("best_step"),
-                                                  **{k: res["budget"][k] for k in ("steps_from", "from_benchmark")
-                                                     if k in (res.get("budget") or {})}}
+                budget = res.get("budget") or {}
+                trainings[str(self.train_dir(task, method, seed).relative_to(self.out / "runs"))] = {
+                    "steps": res.get("steps_done"), "budget_s": budget.get("seconds"), "best_step": res.get("best_step"),
+                    **{k: budget[k] for k in ("steps_from", "from_benchmark") if k in budget}}
         rep["trainings"] = trainings
         demos = {}
         for d in sorted((self.out / "demos").glob("*/cell.json")):
