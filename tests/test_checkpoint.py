@@ -5,8 +5,8 @@ import os
 import pytest
 import torch
 
-from vitacbullet.training.checkpoint import (load_policy, load_weights, read_config, resolve_checkpoint,
-                                          save_checkpoint)
+from vitacbullet.training.checkpoint import (load_policy, load_train_state, load_weights, read_config,
+                                          resolve_checkpoint, save_checkpoint)
 from vitacbullet.algorithms.act.modeling_act import ACTPolicy
 from vitacbullet.training.loop import train
 from vitacbullet.data.dataset import dataset_info, load_dataset
@@ -59,11 +59,12 @@ def test_resume_is_bit_exact(data, tmp_path):
     assert s2["steps_done"] == 12 and s2["seconds_total"] > first["seconds"]  # wall time adds up over the kill
     # a kill before any summary was written: the time up to the last checkpoint still counts
     train("vitacmotor", data, tmp_path / "killed", preset="tiny", steps=12, options=opts, progress=False, stop_after=6)
-    t_first = json.loads((tmp_path / "killed" / "train_summary.json").read_text())["seconds"]
     (tmp_path / "killed" / "train_summary.json").unlink()
+    at_ckpt = load_train_state(resolve_checkpoint(tmp_path / "killed"))["seconds_elapsed"]
     s3 = train("vitacmotor", data, tmp_path / "killed", preset="tiny", steps=12, options=opts, progress=False,
                resume=True)
-    assert s3["seconds_total"] > s3["seconds"] + 0.5 * t_first
+    # exact, not a wall-time bound (those fail on a loaded machine): the total is this run plus the checkpoint's
+    assert at_ckpt > 0 and s3["seconds_total"] == pytest.approx(s3["seconds"] + at_ckpt, rel=1e-6)
     # resuming a finished run trains nothing and keeps its record
     assert train("vitacmotor", data, tmp_path / "split", preset="tiny", steps=12, options=opts, progress=False,
                  resume=True)["seconds_total"] == s2["seconds_total"]
