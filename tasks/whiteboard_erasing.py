@@ -68,7 +68,7 @@ class WhiteboardErasing(Task):
     # HEIGHT_RANGE. The same random draws at every spread, so only the height's scale changes
     scene_options = {"board_height_mm": (0.0, 12.0)}
     # changes the demos, not the scene, so the revision stays; at 0 the expert is revision 2's, draw for draw
-    expert_options = {"return_share": (0.0, 1.0)}
+    expert_options = {"return_share": (0.0, 1.0), "light_share": (0.0, 1.0)}
 
     recovery_kind = "pressed above the erasing window (F_MAX) and came back into it"
 
@@ -208,7 +208,7 @@ class WhiteboardErasing(Task):
                    for r in range(len(REGIONS))}}
 
     # ---- scripted expert ---------------------------------------------------------------------
-    def expert(self, rng, return_share: float = 0.0, blind: bool = False):
+    def expert(self, rng, return_share: float = 0.0, light_share: float = 0.0, blind: bool = False):
         """The demonstrator; ``blind=True`` is the touch-blind probe (``expert_tolerance --blind``).
 
         ``return_share``: the share of episodes (drawn per episode) in which the expert leaves the first
@@ -217,8 +217,14 @@ class WhiteboardErasing(Task):
         with ink (``diagnostics.wipe_forces``), which the default expert never reaches, so its demos never
         show the way back. The leaving itself is staged, not taught: its actions carry ``action_valid =
         False``, which the dataset keeps and training masks out of the loss, so the demos show the way back
-        from that state without also showing the way into it as something to do."""
-        return _EraserExpert(self, rng, blind, return_share)
+        from that state without also showing the way into it as something to do.
+
+        ``light_share``: the share of episodes (drawn per episode) in which one of the four strokes (drawn)
+        presses too lightly, below F_MIN, so the row it wipes keeps its ink, and the expert wipes again
+        what it sees left before it leaves the region. Pressing below the window is the policies' other
+        loss (``diagnostics.wipe_forces``); the default demos never need a re-wipe. The light press and
+        wipe are staged (``action_valid = False``), the re-wipe is taught."""
+        return _EraserExpert(self, rng, blind, return_share, light_share)
 
 
 FELT_CONTACT_POINTS = 4  # a flat press of the eraser's box on the board; the blind expert assumes the
@@ -241,13 +247,18 @@ class _EraserExpert:
     nominal surface, as a policy that saw the nominal board in every demonstration but cannot feel would.
     """
 
-    def __init__(self, task: WhiteboardErasing, rng, blind: bool = False, return_share: float = 0.0):
+    def __init__(self, task: WhiteboardErasing, rng, blind: bool = False, return_share: float = 0.0,
+                 light_share: float = 0.0):
         self.t, self.rng, self.blind = task, rng, blind
         self.f_target = float(rng.uniform(2.6, 4.0))
         self.speed = float(rng.uniform(0.8, 1.2))
         self.mover = Mover(task.arm, rng, speed=0.22 * self.speed, force_gain=FORCE_GAIN)
         # drawn only when asked for, so that at 0 every later draw is revision 2's
         self.leave_first = return_share > 0 and float(rng.uniform()) < return_share
+        self.light = None  # (region, stroke) pressed below the window, at force f_light
+        if light_share > 0 and float(rng.uniform()) < light_share:
+            self.light = (int(rng.integers(len(REGIONS))), int(rng.integers(2)))
+            self.f_light = float(rng.uniform(0.25, 0.5))
         self.action_valid = True  # False while the expert stages an error (the early leaving): not a label
         self.plan = self._plan()
 
@@ -263,16 +274,17 @@ class _EraserExpert:
         """A point ``height`` above the nominal (untilted, unshifted) board surface."""
         return np.array([BOARD_XY[0] + local_xy[0], BOARD_XY[1] + local_xy[1], 2 * BOARD_HALF[2] + height])
 
-    def _stroke(self, x0, x1, y, staged: bool = False):
-        """One pressed stroke; ``staged``: its approach is the early leaving (see ``action_valid``)."""
+    def _stroke(self, x0, x1, y, staged: bool = False, light: bool = False):
+        """One pressed stroke; ``staged``: its approach is the early leaving; ``light``: its press and wipe
+        are below the window (both staged errors, see ``action_valid``)."""
         above = self._board_point((x0, y), APPROACH)
+        f = self.f_light if light else self.f_target
         self.action_valid = not staged
         yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
+        self.action_valid = not light
+        yield from self.mover.press(above, 0.0, self._force, f, fast=APPROACH - SURFACE_RISE - 0.002)
+        yield from self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, f, speed=0.06 * self.speed)
         self.action_valid = True
-        yield from self.mover.press(above, 0.0, self._force, self.f_target,
-                                    fast=APPROACH - SURFACE_RISE - 0.002)
-        yield from self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, self.f_target,
-                                   speed=0.06 * self.speed)
         yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
 
     def _ink_left(self, region: int) -> np.ndarray:
@@ -300,7 +312,8 @@ class _EraserExpert:
                 dy += self.rng.normal(0, 0.002)
                 x0, x1 = (rx - 0.045, rx + 0.045) if k == 0 else (rx + 0.045, rx - 0.045)
                 if not (left_early and k == 1):
-                    yield from self._stroke(x0, x1, ry + dy, staged=self.leave_first and r == 1 and k == 0)
+                    yield from self._stroke(x0, x1, ry + dy, staged=self.leave_first and r == 1 and k == 0,
+                                            light=self.light == (r, k))
             if not left_early:
                 yield from self._rewipe(r)
         if self.leave_first:
