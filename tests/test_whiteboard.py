@@ -196,6 +196,43 @@ def test_return_share_demos_leave_the_first_region_with_ink_and_come_back_for_it
         VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 2.0}, **SMALL)
 
 
+def test_light_share_demos_press_one_stroke_too_lightly_and_wipe_its_ink_again():
+    """expert option light_share=1: one drawn stroke presses below the window (staged, no label); its row
+    keeps its ink and the expert wipes it again, labelled, before it leaves the region; the episode
+    succeeds. At 0 the expert draws nothing more."""
+    from vitacbullet.tasks.whiteboard_erasing import F_MIN
+
+    e = VitacEnv("whiteboard_erasing", expert=True, expert_options={"light_share": 1.0}, **SMALL)
+    try:
+        obs, info = e.reset(seed=1)
+        region, stroke = e._expert.light
+        assert (region, stroke) == (1, 0) and e._expert.f_light < F_MIN
+        force, erased, valid = [], [], [info["privileged"]["expert_action_valid"]]
+        for _ in range(e.max_steps):
+            obs, _, term, trunc, info = e.step(info["privileged"]["expert_action"])
+            p = info["privileged"]
+            force.append(p["board_force"]), erased.append([p["erased_region_1"], p["erased_region_2"]])
+            valid.append(p["expert_action_valid"])
+            if term or trunc:
+                break
+        assert info["success"], info.get("failure")
+        staged = np.flatnonzero(~np.array(valid[:-1]))
+        assert len(staged) > 10 and np.all(np.diff(staged) == 1), staged  # one press and wipe
+        force, erased = np.array(force), np.array(erased)
+        assert force[staged].max() < F_MIN and erased[staged[-1], region] == 0.0  # light: nothing erased
+        # the re-wipe: the region is finished after the staged stroke, by labelled strokes
+        done = int(np.argmax(erased[:, region] == 1.0))
+        assert done > staged[-1] and force[staged[-1] + 1:done + 1].max() >= F_MIN
+    finally:
+        e.close()
+    plain = VitacEnv("whiteboard_erasing", expert=True, expert_options={"light_share": 0.0}, **SMALL)
+    try:
+        plain.reset(seed=1)
+        assert plain._expert.light is None
+    finally:
+        plain.close()
+
+
 def test_contact_summary_counts_touching_and_overshoot(tmp_path):
     import json
 
