@@ -46,6 +46,7 @@ class Mover:
         cmd = self.target + self.bias + jitter
         if self.pressing:
             cmd[2] = self.target[2]  # height is force-controlled while pressing: no position integral in z
+        self.cmd = cmd  # the last commanded TCP position (a DART-style expert labels a shifted copy of it)
         return self.arm.action_for(cmd, self.tool_quat(yaw), opening)
 
     def tool_quat(self, yaw):

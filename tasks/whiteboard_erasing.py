@@ -222,8 +222,10 @@ class WhiteboardErasing(Task):
         ``light_share``: the share of episodes (drawn per episode) in which one of the four strokes (drawn)
         presses too lightly, below F_MIN, so the row it wipes keeps its ink, and the expert wipes again
         what it sees left before it leaves the region. Pressing below the window is the policies' other
-        loss (``diagnostics.wipe_forces``); the default demos never need a re-wipe. The light press and
-        wipe are staged (``action_valid = False``), the re-wipe is taught."""
+        loss (``diagnostics.wipe_forces``); the default demos never need a re-wipe. DART-style, the light
+        press and wipe are what the env runs (``executed``), while their labels press deeper, by as much
+        as the felt needs for the target force: the demos show the states of a light wipe labelled with
+        the way out of it, and then the re-wipe of what it left."""
         return _EraserExpert(self, rng, blind, return_share, light_share)
 
 
@@ -234,6 +236,8 @@ APPROACH = 0.04  # m: a press starts this far above the nominal board surface at
 # tilt about x and y over the strokes' farthest reach); the press slows this far (+2 mm) above nominal
 SURFACE_RISE = HEIGHT_RANGE + np.sin(np.radians(TILT_RANGE_DEG)) * (0.08 + 0.105)
 REWIPES = 3  # extra strokes per region while any of its ink is still visible
+CONTACT_N = 0.05  # N: the eraser touches the board
+LIGHT_LABEL_DEPTH = 0.003  # m: the most a light stroke's label presses deeper than its executed command
 
 
 class _EraserExpert:
@@ -259,6 +263,8 @@ class _EraserExpert:
         if light_share > 0 and float(rng.uniform()) < light_share:
             self.light = (int(rng.integers(len(REGIONS))), int(rng.integers(2)))
             self.f_light = float(rng.uniform(0.25, 0.5))
+            self.executed = self._executed  # only then: the env's default path stays as it was
+        self._light_action = None  # while a light stroke runs: the action executed in place of the label
         self.action_valid = True  # False while the expert stages an error (the early leaving): not a label
         self.plan = self._plan()
 
@@ -275,17 +281,34 @@ class _EraserExpert:
         return np.array([BOARD_XY[0] + local_xy[0], BOARD_XY[1] + local_xy[1], 2 * BOARD_HALF[2] + height])
 
     def _stroke(self, x0, x1, y, staged: bool = False, light: bool = False):
-        """One pressed stroke; ``staged``: its approach is the early leaving; ``light``: its press and wipe
-        are below the window (both staged errors, see ``action_valid``)."""
+        """One pressed stroke; ``staged``: its approach is the early leaving (a staged error, see
+        ``action_valid``); ``light``: its press and wipe run below the window, labelled deeper (``_dart``)."""
         above = self._board_point((x0, y), APPROACH)
         f = self.f_light if light else self.f_target
         self.action_valid = not staged
         yield from self.mover.go(above, 0.0, 0.0, settle_max=0)
-        self.action_valid = not light
-        yield from self.mover.press(above, 0.0, self._force, f, fast=APPROACH - SURFACE_RISE - 0.002)
-        yield from self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, f, speed=0.06 * self.speed)
         self.action_valid = True
+        press = self.mover.press(above, 0.0, self._force, f, fast=APPROACH - SURFACE_RISE - 0.002)
+        wipe = self.mover.wipe(self._board_point((x1, y), 0.0), 0.0, self._force, f, speed=0.06 * self.speed)
+        for phase in (press, wipe):
+            yield from (self._dart(phase) if light else phase)
         yield from self.mover.go(self.mover.target + np.array([0, 0, 0.04]), 0.0, 0.0, settle_max=0)
+
+    def _dart(self, phase):
+        """Run ``phase`` (a light press or wipe) as the executed actions; label each with the same command
+        as much deeper as the felt needs for the target force (up to LIGHT_LABEL_DEPTH), once touching."""
+        for action in phase:
+            f = self._force()
+            deeper = 0.0 if f < CONTACT_N else min((self.f_target - f) / (FELT_CONTACT_POINTS * BOARD_K),
+                                                   LIGHT_LABEL_DEPTH)
+            self._light_action = action
+            m = self.mover
+            yield m.arm.action_for(m.cmd - np.array([0.0, 0.0, max(deeper, 0.0)]), m.tool_quat(m.yaw), m.opening)
+        self._light_action = None
+
+    def _executed(self, action: np.ndarray) -> np.ndarray:
+        """The action the env runs for the labelled one: the light stroke's own while it runs."""
+        return action if self._light_action is None else np.asarray(self._light_action, dtype=np.float64)
 
     def _ink_left(self, region: int) -> np.ndarray:
         """Board-frame centres of the region's cells whose ink is still there (what the cameras show)."""

@@ -196,10 +196,10 @@ def test_return_share_demos_leave_the_first_region_with_ink_and_come_back_for_it
         VitacEnv("whiteboard_erasing", expert=True, expert_options={"return_share": 2.0}, **SMALL)
 
 
-def test_light_share_demos_press_one_stroke_too_lightly_and_wipe_its_ink_again():
-    """expert option light_share=1: one drawn stroke presses below the window (staged, no label); its row
-    keeps its ink and the expert wipes it again, labelled, before it leaves the region; the episode
-    succeeds. At 0 the expert draws nothing more."""
+def test_light_share_demos_run_one_stroke_too_lightly_label_it_deeper_and_wipe_its_ink_again():
+    """expert option light_share=1, DART-style: one drawn stroke runs below the window while its labels
+    press deeper; its row keeps its ink and the expert wipes it again before it leaves the region; the
+    episode succeeds and every label is one to imitate. At 0 the expert draws nothing more."""
     from vitacbullet.tasks.whiteboard_erasing import F_MIN
 
     e = VitacEnv("whiteboard_erasing", expert=True, expert_options={"light_share": 1.0}, **SMALL)
@@ -207,28 +207,33 @@ def test_light_share_demos_press_one_stroke_too_lightly_and_wipe_its_ink_again()
         obs, info = e.reset(seed=1)
         region, stroke = e._expert.light
         assert (region, stroke) == (1, 0) and e._expert.f_light < F_MIN
-        force, erased, valid = [], [], [info["privileged"]["expert_action_valid"]]
+        force, erased, light, gap = [], [], [], []
         for _ in range(e.max_steps):
-            obs, _, term, trunc, info = e.step(info["privileged"]["expert_action"])
+            label = info["privileged"]["expert_action"]
+            assert info["privileged"]["expert_action_valid"]
+            run = e._expert._light_action  # what the env runs in place of this label, during the light stroke
+            light.append(run is not None)
+            gap.append(0.0 if run is None else float(np.abs(np.asarray(run) - label).max()))
+            obs, _, term, trunc, info = e.step(label)
             p = info["privileged"]
             force.append(p["board_force"]), erased.append([p["erased_region_1"], p["erased_region_2"]])
-            valid.append(p["expert_action_valid"])
             if term or trunc:
                 break
         assert info["success"], info.get("failure")
-        staged = np.flatnonzero(~np.array(valid[:-1]))
-        assert len(staged) > 10 and np.all(np.diff(staged) == 1), staged  # one press and wipe
-        force, erased = np.array(force), np.array(erased)
-        assert force[staged].max() < F_MIN and erased[staged[-1], region] == 0.0  # light: nothing erased
-        # the re-wipe: the region is finished after the staged stroke, by labelled strokes
+        steps = np.flatnonzero(light)
+        assert len(steps) > 10 and np.all(np.diff(steps) == 1), steps  # one press and wipe
+        force, erased, gap = np.array(force), np.array(erased), np.array(gap)
+        assert force[steps].max() < F_MIN and erased[steps[-1], region] == 0.0  # light: nothing erased
+        assert (gap[steps] > 1e-3).mean() > 0.5  # once touching, the labels differ from what ran
+        # the re-wipe: the region is finished after the light stroke, pressed inside the window
         done = int(np.argmax(erased[:, region] == 1.0))
-        assert done > staged[-1] and force[staged[-1] + 1:done + 1].max() >= F_MIN
+        assert done > steps[-1] and force[steps[-1] + 1:done + 1].max() >= F_MIN
     finally:
         e.close()
     plain = VitacEnv("whiteboard_erasing", expert=True, expert_options={"light_share": 0.0}, **SMALL)
     try:
         plain.reset(seed=1)
-        assert plain._expert.light is None
+        assert plain._expert.light is None and not hasattr(plain._expert, "executed")
     finally:
         plain.close()
 
