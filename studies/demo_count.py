@@ -113,22 +113,24 @@ def plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(r["task"] for r in result["rows"]))
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.4), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        stage = task_class(task).stages[-1]
-        for method in dict.fromkeys(r["method"] for r in result["rows"]):
-            pts = [r for r in result["rows"] if r["task"] == task and r["method"] == method and r["finished"]]
-            if not pts:
-                continue
-            xs = [r["demos"] for r in pts]
-            ys, err = percent_with_ci([r["stages"][stage] for r in pts])
-            ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=LABELS[method])
-        ax.set_xscale("log", base=2)
-        ax.set_xlabel("demonstrations")
-        ax.set_ylabel("whole task (%), Wilson 95 % CI")
-        ax.set_ylim(-3, 103)
-        ax.set_title(task, fontsize=9)
-        ax.legend(fontsize=7)
+    # two rows: the first stage after the grasp, then the whole task (a row near 0 % still shows its trend)
+    fig, axes = plt.subplots(2, len(tasks), figsize=(4.6 * len(tasks), 6.4), squeeze=False)
+    for col, task in enumerate(tasks):
+        stages = task_class(task).stages
+        for ax, stage in zip(axes[:, col], (stages[1], stages[-1])):
+            for method in dict.fromkeys(r["method"] for r in result["rows"]):
+                pts = [r for r in result["rows"] if r["task"] == task and r["method"] == method and r["finished"]]
+                if not pts:
+                    continue
+                xs = [r["demos"] for r in pts]
+                ys, err = percent_with_ci([r["stages"][stage] for r in pts])
+                ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=LABELS[method])
+            ax.set_xscale("log", base=2)
+            ax.set_xlabel("demonstrations")
+            ax.set_ylabel(f"{stage_label(task, stage)} (%), Wilson 95 % CI", fontsize=8)
+            ax.set_ylim(-3, 103)
+            ax.set_title(task, fontsize=9)
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
