@@ -145,8 +145,10 @@ def test_a_toy_task_runs_demos_training_and_evaluation_through_the_registry(toy_
     assert stage_label("toy_touch_cube", "above_cube") == "Above Cube"
     with pytest.raises(SystemExit):
         main(["demos", "--help"])
-    # the help lists the registry (argparse wraps its lines)
-    assert "pencil_sharpening | toy_touch_cube" in " ".join(capsys.readouterr().out.split())
+    # the help lists the registry (argparse wraps its lines), the tasks' expert options too
+    helped = " ".join(capsys.readouterr().out.split())
+    assert "pencil_sharpening | toy_touch_cube" in helped
+    assert "lightbulb_insertion: off_fit_share, off_fit_dart; whiteboard_erasing: return_share, light_share" in helped
     register_gym_ids()
     env = gym.make("vitacbullet/ToyTouchCube-v0", **DEMO_KW)
     try:

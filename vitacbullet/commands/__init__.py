@@ -15,7 +15,7 @@ import math
 from vitacbullet.errors import VitacError, check_choice
 from vitacbullet.io import check_input, check_output_dir, check_output_file
 from vitacbullet.schema import LIGHTING_MODES, VARIATIONS
-from vitacbullet.tasks import task_class
+from vitacbullet.tasks import task_class, task_names
 
 
 def _number(kind, lowest: float, strict: bool, what: str):
@@ -72,6 +72,12 @@ def check_names(args) -> None:
     for attr, what, allowed in (("lighting", "lighting mode", LIGHTING_MODES), ("variation", "variation", VARIATIONS)):
         if getattr(args, attr, None) is not None:
             check_choice(what, getattr(args, attr), allowed)
+
+
+def expert_options_help() -> str:
+    """The tasks' expert options for ``--expert-option``'s help, from the registry: "task: a, b; …"."""
+    return "; ".join(f"{t}: {', '.join(task_class(t).expert_options)}" for t in task_names()
+                     if task_class(t).expert_options)
 
 
 def name_values(items, flag: str, example: str) -> dict:

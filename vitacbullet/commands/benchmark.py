@@ -4,7 +4,7 @@ from __future__ import annotations
 from vitacbullet.backends import add_backend_arguments
 from vitacbullet.benchmark.cells import Benchmark
 from vitacbullet.training.devices import add_device_argument
-from vitacbullet.commands import nonneg_int, output_dir, positive_float, positive_int
+from vitacbullet.commands import expert_options_help, nonneg_int, output_dir, positive_float, positive_int
 from vitacbullet.commands.demos import parse_expert_options
 from vitacbullet.errors import VitacError
 from vitacbullet.tasks import task_names
@@ -44,7 +44,7 @@ def add_arguments(p):
                    help="only rebuild the tables from the finished cells in --out (implies --resume)")
     p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
                    help="a setting of the experts that record the demos, for each chosen task whose expert has it "
-                        "(as for `vitacbullet demos`; e.g. off_fit_share=0.5 on lightbulb_insertion)")
+                        "(as for `vitacbullet demos`: " + expert_options_help() + ")")
     add_device_argument(p)
     add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true")

@@ -4,7 +4,8 @@ from __future__ import annotations
 import json
 
 from vitacbullet.backends import add_backend_arguments, check_backend
-from vitacbullet.commands import check_names, name_values, nonneg_int, output_dir, positive_int
+from vitacbullet.commands import (check_names, expert_options_help, name_values, nonneg_int, output_dir,
+                                  positive_int)
 from vitacbullet.data.demos import DemoRecorder, default_episodes
 from vitacbullet.envs.base import check_action_noise, check_expert_options
 from vitacbullet.tasks import task_names
@@ -29,8 +30,8 @@ def add_arguments(p):
                         "this std (rad) while recording the expert's clean actions (default: the task's "
                         "demo_action_noise, a level its expert survives; 0: off)")
     p.add_argument("--expert-option", action="append", default=[], metavar="NAME=VALUE",
-                   help="a setting of the task's own expert, repeatable (lightbulb_insertion: off_fit_share=P, "
-                        "the share of demos whose expert first misjudges the turn and recovers; default none)")
+                   help="a setting of the task's own expert, repeatable (" + expert_options_help() + "; each off "
+                        "by default; tasks/<task>.py's expert() says what each does)")
     add_backend_arguments(p)
     p.add_argument("--no-progress", action="store_true")
 
