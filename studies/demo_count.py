@@ -117,6 +117,7 @@ def plot(result: dict, path: Path) -> None:
     fig, axes = plt.subplots(2, len(tasks), figsize=(4.6 * len(tasks), 6.4), squeeze=False)
     for col, task in enumerate(tasks):
         stages = task_class(task).stages
+        counts = sorted({r["demos"] for r in result["rows"] if r["task"] == task})
         for ax, stage in zip(axes[:, col], (stages[1], stages[-1])):
             for method in dict.fromkeys(r["method"] for r in result["rows"]):
                 pts = [r for r in result["rows"] if r["task"] == task and r["method"] == method and r["finished"]]
@@ -126,7 +127,6 @@ def plot(result: dict, path: Path) -> None:
                 ys, err = percent_with_ci([r["stages"][stage] for r in pts])
                 ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=LABELS[method])
             ax.set_xscale("log", base=2)
-            counts = sorted({r["demos"] for r in result["rows"] if r["task"] == task})
             ax.set_xticks(counts, [str(c) for c in counts], minor=False)
             ax.set_xticks([], minor=True)
             ax.set_xlabel("demonstrations")

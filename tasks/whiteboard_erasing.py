@@ -297,13 +297,13 @@ class _EraserExpert:
     def _dart(self, phase):
         """Run ``phase`` (a light press or wipe) as the executed actions; label each with the same command
         as much deeper as the felt needs for the target force (up to LIGHT_LABEL_DEPTH), once touching."""
+        m = self.mover
         for action in phase:
             f = self._force()
-            deeper = 0.0 if f < CONTACT_N else min((self.f_target - f) / (FELT_CONTACT_POINTS * BOARD_K),
-                                                   LIGHT_LABEL_DEPTH)
+            deeper = 0.0 if f < CONTACT_N else float(np.clip((self.f_target - f) / (FELT_CONTACT_POINTS * BOARD_K),
+                                                             0.0, LIGHT_LABEL_DEPTH))
             self._light_action = action
-            m = self.mover
-            yield m.arm.action_for(m.cmd - np.array([0.0, 0.0, max(deeper, 0.0)]), m.tool_quat(m.yaw), m.opening)
+            yield m.arm.action_for(m.cmd - np.array([0.0, 0.0, deeper]), m.tool_quat(m.yaw), m.opening)
         self._light_action = None
 
     def _executed(self, action: np.ndarray) -> np.ndarray:

@@ -25,9 +25,8 @@ import numpy as np
 from vitacbullet.data.dataset import load_dataset
 from vitacbullet.errors import VitacError, run_script
 from vitacbullet.io import label_folder, labeled_runs, write_json_atomic
-from vitacbullet.tasks.whiteboard_erasing import BOARD_XY, F_MAX, F_MIN, REGIONS
+from vitacbullet.tasks.whiteboard_erasing import BOARD_XY, CONTACT_N, F_MAX, F_MIN, REGIONS
 
-CONTACT_N = 0.05  # N: the eraser is on the board
 BANDS = ("below", "window", "above")
 CENTRES = np.array([[BOARD_XY[0] + x, BOARD_XY[1] + y] for x, y in REGIONS])
 
