@@ -312,3 +312,21 @@ def test_steps_from_trains_each_cell_for_another_benchmarks_steps(tmp_path):
         Benchmark(tmp_path / "d", steps_from=tmp_path / "nothing", **kw)
     with pytest.raises(VitacError, match="give one of them"):
         Benchmark(tmp_path / "e", steps_from=tmp_path / "a", steps=3, **kw)
+
+
+def test_caption_of_budgeted_cells_beside_cells_retrained_for_another_benchmarks_steps():
+    """A budgeted benchmark some of whose cells were (re)trained by a later --steps-from run says both:
+    the equal budget and which cells took their steps from where, not "a mix"."""
+    from vitacbullet.benchmark.report import _training_caption
+
+    rep = {"trainings": {
+        "tube_collection/act": {"steps": 5, "budget_s": None, "steps_from": "B/runs/tube_collection/act",
+                                "from_benchmark": "B"},
+        "whiteboard_erasing/act": {"steps": 7, "budget_s": 1800.0},
+        "whiteboard_erasing/act-seed1": {"steps": 7, "budget_s": 1800.0, "steps_from": "whiteboard_erasing/act"}}}
+    text = _training_caption(rep)
+    assert "an equal budget of 30 min" in text and "mix" not in text
+    assert "tube_collection/act train for the steps the same training of benchmark `B` did" in text
+    assert "whiteboard_erasing/act," not in text and "A second training seed" in text
+    rep["trainings"]["whiteboard_erasing/act"]["budget_s"] = None  # a fixed count beside: a mix again
+    assert "a mix of time budgets" in _training_caption(rep)
