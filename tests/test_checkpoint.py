@@ -80,6 +80,15 @@ def test_resume_is_bit_exact(data, tmp_path):
         train("act", data, tmp_path / "fresh", preset="tiny", steps=2, progress=False, resume=True)
 
 
+def test_weights_get_the_umask_mode_like_every_other_file(saved):
+    """safetensors writes its file 0600: a colleague could read a checkpoint's config but not its weights."""
+    ckpt = resolve_checkpoint(saved[2])
+    mode = lambda f: (ckpt / f).stat().st_mode & 0o777
+    mask = os.umask(0)
+    os.umask(mask)
+    assert mode("model.safetensors") == mode("config.json") == 0o666 & ~mask
+
+
 def test_truncated_weights_are_a_clear_error(saved):
     _, _, run = saved
     f = resolve_checkpoint(run) / "model.safetensors"

@@ -18,10 +18,11 @@ import numpy as np
 from vitacbullet.errors import VitacError
 
 
-def _umask() -> int:
+def default_file_mode() -> int:
+    """The mode ``open()`` gives a new file under this process's umask (mkstemp and safetensors give 0600)."""
     mask = os.umask(0)
     os.umask(mask)
-    return mask
+    return 0o666 & ~mask
 
 
 def write_bytes_atomic(path, data: bytes) -> None:
@@ -33,7 +34,7 @@ def write_bytes_atomic(path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes files 0600; give the mode open() would have
+        os.chmod(tmp, default_file_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -27,7 +27,7 @@ from safetensors.torch import load_file, save_file
 import vitacbullet
 from vitacbullet.algorithms.common.base import policy_class
 from vitacbullet.errors import VitacError
-from vitacbullet.io import read_json, write_json_atomic
+from vitacbullet.io import default_file_mode, read_json, write_json_atomic
 
 # 2: one config.json layout for every policy family (the architecture under "model")
 FORMAT_VERSION = 2
@@ -52,6 +52,7 @@ def _write_dir(final: Path, state: dict, metadata: dict, config: dict, train_sta
         shutil.rmtree(tmp)
     tmp.mkdir()
     save_file(state, str(tmp / "model.safetensors"), metadata=metadata)
+    os.chmod(tmp / "model.safetensors", default_file_mode())  # readable as any other file, not 0600
     write_json_atomic(tmp / "config.json", config)
     if train_state is not None:
         torch.save(train_state, tmp / "train_state.pt")
