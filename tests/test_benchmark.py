@@ -330,3 +330,27 @@ def test_caption_of_budgeted_cells_beside_cells_retrained_for_another_benchmarks
     assert "whiteboard_erasing/act," not in text and "A second training seed" in text
     rep["trainings"]["whiteboard_erasing/act"]["budget_s"] = None  # a fixed count beside: a mix again
     assert "a mix of time budgets" in _training_caption(rep)
+
+
+def test_a_resume_with_steps_from_retrains_a_moved_cell_and_keeps_the_benchmarks_settings(tmp_path):
+    """A training this machine cannot reproduce is moved away and trained anew by a --steps-from resume
+    for the steps of the original's cell; the benchmark keeps its time-budget settings, so a plain
+    --resume still matches; any other difference in the settings is still refused."""
+    import shutil
+
+    kw = dict(preset="tiny", episodes=1, tasks=["whiteboard_erasing"], methods=["act"], demo_episodes=2,
+              tables=["table1"], max_steps=2, progress=False)
+    Benchmark(tmp_path / "src", budget_minutes=0.01, **kw).run()
+    Benchmark(tmp_path / "out", budget_minutes=0.01, **kw).run()
+    settings = (tmp_path / "out" / "settings.json").read_text()
+    for d in ("runs", "evals"):
+        shutil.rmtree(tmp_path / "out" / d / "whiteboard_erasing" / "act")
+    rep = Benchmark(tmp_path / "out", steps_from=tmp_path / "src", resume=True, **kw).run()
+    want = json.loads((tmp_path / "src" / "runs" / "whiteboard_erasing" / "act" / "cell.json").read_text())["result"]
+    got = json.loads((tmp_path / "out" / "runs" / "whiteboard_erasing" / "act" / "cell.json").read_text())["result"]
+    assert got["steps_done"] == want["steps_done"] and got["budget"]["from_benchmark"] == str(tmp_path / "src")
+    assert rep["trainings"]["whiteboard_erasing/act"]["from_benchmark"] == str(tmp_path / "src")
+    assert (tmp_path / "out" / "settings.json").read_text() == settings
+    Benchmark(tmp_path / "out", budget_minutes=0.01, resume=True, **kw).run()  # a plain resume matches
+    with pytest.raises(VitacError, match="was run with"):
+        Benchmark(tmp_path / "out", steps_from=tmp_path / "src", resume=True, **dict(kw, episodes=2))

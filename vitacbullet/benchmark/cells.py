@@ -116,6 +116,12 @@ class Benchmark:
                 raise VitacError(f"{self.out} holds a benchmark already; pass --resume to continue it "
                                  "or choose a new --out")
             old = read_json(self.out / "settings.json", "benchmark settings")
+            # --steps-from on a resume only sets the length of the trainings still to run (each records its
+            # source): the benchmark keeps its own length settings, so a later plain --resume matches them
+            length = ("steps", "train_budget_s", "steps_from")
+            rest = lambda s: {k: v for k, v in s.items() if k not in length}
+            if old != settings and self.steps_from is not None and rest(old) == rest(settings):
+                settings = old
             if old != settings:
                 raise VitacError(f"--resume: {self.out} was run with {old}, not {settings}; use the same "
                                  "--preset/--episodes/--steps/--seed or a new --out")

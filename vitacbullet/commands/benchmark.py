@@ -27,7 +27,8 @@ def add_arguments(p):
     p.add_argument("--demo-episodes", type=positive_int, default=None, help="demos per task (default: the paper's counts)")
     p.add_argument("--steps-from", default=None, metavar="BENCH",
                    help="each training trains for the steps the same training cell of benchmark BENCH did (equal "
-                        "training to BENCH's on any machine, where a time budget buys other step counts)")
+                        "training to BENCH's on any machine, where a time budget buys other step counts); with --resume it "
+                        "sets only the trainings still to run, and the benchmark keeps its own settings")
     p.add_argument("--max-steps", type=positive_int, default=None, help="evaluation episode length limit")
     p.add_argument("--workers", type=positive_int, default=1, help="env processes for demos (and, split over --jobs, evaluation)")
     p.add_argument("--jobs", type=positive_int, default=1,
