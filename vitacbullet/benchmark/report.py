@@ -89,29 +89,26 @@ def _training_caption(report: dict) -> str:
         return ""
     budgets = {c["budget_s"] for c in cells}
     sources = {c.get("from_benchmark") for c in cells}
-    own_budgets = {c["budget_s"] for c in cells if not c.get("from_benchmark")}
+    # a budgeted benchmark's own cells, beside any that a later --steps-from run (re)trained for another's steps
+    own = [c for c in cells if not c.get("from_benchmark")]
+    own_budgets = {c["budget_s"] for c in own}
     if len(sources) == 1 and None not in sources:
         text = (f" Trainings: each trains for the steps the same training of benchmark `{sources.pop()}` did "
                 "(--steps-from; benchmark.json, `trainings`).")
-    elif len(sources) == 2 and len(own_budgets) == 1 and None not in own_budgets:
-        # cells of a budgeted benchmark, some (re)trained in a later run for another benchmark's steps
-        src = next(s for s in sources if s is not None)
-        names = sorted(k for k, c in trainings.items() if c.get("from_benchmark"))
-        text = (f" Trainings: an equal budget of {own_budgets.pop() / 60:g} min of optimizer steps per cell, each "
-                "method's steps set from its measured step time (benchmark.json, `trainings`); "
-                f"{', '.join(names)} train for the steps the same training of benchmark `{src}` did (--steps-from), "
-                "which its budget set.")
-        if any("steps_from" in c and not c.get("from_benchmark") for c in cells):
-            text += " A second training seed trains for its first seed's steps."
     elif budgets == {None}:
         text = " Trainings: a fixed step count per method (the preset's or --steps), not an equal cost."
-    elif None in budgets or len(budgets) > 1:
-        text = " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
-    else:
-        text = (f" Trainings: an equal budget of {budgets.pop() / 60:g} min of optimizer steps per cell, each "
-                "method's steps set from its measured step time (benchmark.json, `trainings`).")
-        if any("steps_from" in c for c in cells):
+    elif len(own_budgets) == 1 and None not in own_budgets and len(sources - {None}) <= 1:
+        text = (f" Trainings: an equal budget of {own_budgets.pop() / 60:g} min of optimizer steps per cell, each "
+                "method's steps set from its measured step time (benchmark.json, `trainings`)")
+        borrowed = sorted(k for k, c in trainings.items() if c.get("from_benchmark"))
+        if borrowed:
+            text += (f"; {', '.join(borrowed)} train for the steps the same training of benchmark "
+                     f"`{(sources - {None}).pop()}` did (--steps-from), which its budget set")
+        text += "."
+        if any("steps_from" in c for c in own):
             text += " A second training seed trains for its first seed's steps."
+    else:
+        text = " Trainings: a mix of time budgets and fixed step counts (benchmark.json, `trainings`)."
     if any(c.get("best_step") is not None for c in cells):
         text += (" Each is evaluated at its best checkpoint by rollouts during training, on seeds apart from "
                  "the evaluation's (`trainings`: best_step).")
