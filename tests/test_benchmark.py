@@ -1,5 +1,6 @@
 """The benchmark orchestrator on the tiny preset: cells, tables, plots, resume."""
 import json
+import os
 
 import pytest
 import torch
@@ -165,6 +166,21 @@ def test_parallel_jobs_repeat_the_sequential_run(tmp_path, monkeypatch):
         assert ea == eb and len(ea) == 2
         # the evaluation started after its training had finished
         assert evals[1].parent.joinpath("settings.json").stat().st_mtime >= runs[1].joinpath("cell.json").stat().st_mtime
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="CPU affinity is Linux-only")
+def test_a_pinned_benchmark_trains_on_the_cores_it_may_use(tmp_path):
+    """Threads per cell come from the CPU affinity, not the machine's core count: ``taskset -c 0
+    vitacbullet benchmark --jobs 1`` trains on one thread, so a second run can have the other core
+    (with every core, two runs of ``--jobs 1`` would each start two threads that spin-wait on each other)."""
+    everything = os.sched_getaffinity(0)
+    kw = dict(preset="tiny", tasks=["whiteboard_erasing"], methods=["act"], tables=["table1"], steps=3, progress=False)
+    try:
+        os.sched_setaffinity(0, {min(everything)})
+        assert Benchmark(tmp_path / "pinned", **kw).threads == 1
+    finally:
+        os.sched_setaffinity(0, everything)
+    assert Benchmark(tmp_path / "free", **kw).threads == len(everything)
 
 
 def test_training_cells_get_an_equal_time_budget(tmp_path):
